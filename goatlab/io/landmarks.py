@@ -1,0 +1,329 @@
+"""Landmark files: goatlab's ``*.landmarks.json`` and MeshLab PickPoints ``.pp``.
+
+A landmark on a scan is *placed* (a surface point), *unsure* (placed, but the annotator doubts it; fits
+down-weight it) or *occluded* (hidden, not placed: no position; fits leave it out). Names are the 32 of
+``goatlab.model.skeleton.LANDMARK_NAMES``; readers refuse others unless ``allow_extra=True``.
+
+JSON (``shared/spec/interfaces.md``)::
+
+    {"format": "goatlab.landmarks/1", "units": "m", "scan": "<file name>",
+     "landmarks": [{"name": "nose", "status": "placed", "position": [x, y, z]}, ...]}
+
+An occluded landmark has ``"position": null``. Readers return metres whatever the file's units.
+
+MeshLab PickPoints (``.pp``)::
+
+    <!DOCTYPE PickedPoints>
+    <PickedPoints>
+     <DocumentData>
+      <DateTime date="..." time="..."/> <User name="..."/>
+      <DataFileName name="scan.ply"/> <templateName name=""/>
+     </DocumentData>
+     <point x="..." y="..." z="..." active="1" name="nose"/>
+    </PickedPoints>
+
+``active="0"`` marks a landmark that is not placed (occluded; written at 0, 0, 0). PickPoints has no
+"unsure", so goatlab adds the attribute ``goatlab_status="unsure"``, which MeshLab ignores; a file
+MeshLab wrote reads as placed / occluded only. Coordinates are written with Python's shortest
+round-tripping float repr, so export and import are lossless. A .pp file has no unit: the reader is
+told it (metres by default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import os
+import xml.etree.ElementTree as ET
+from collections import Counter
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from goatlab.io.atomic import atomic_write_text
+from goatlab.io.errors import GoatlabInputError
+from goatlab.io.meshes import UNITS_TO_METRES
+from goatlab.model.skeleton import LANDMARK_NAMES
+
+LANDMARKS_FORMAT = "goatlab.landmarks/1"
+STATUSES: tuple[str, ...] = ("placed", "unsure", "occluded")
+# Fit weight per status. "unsure" counts half: the annotator saw the spot but doubts it; with Gaussian
+# residuals a half weight is the same as doubling the variance (sigma times 1.41).
+STATUS_WEIGHTS: dict[str, float] = {"placed": 1.0, "unsure": 0.5, "occluded": 0.0}
+PP_STATUS_ATTRIBUTE = "goatlab_status"
+
+
+@dataclasses.dataclass(eq=False)
+class Landmark:
+    """One annotated landmark.
+
+    Attributes:
+        name: landmark name (``LANDMARK_NAMES`` unless a caller allows others).
+        status: ``"placed"``, ``"unsure"`` or ``"occluded"``.
+        position: (3,) float in the owning set's units, or None; None exactly when occluded.
+    """
+
+    name: str
+    status: str = "placed"
+    position: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise GoatlabInputError(f"landmark name must be a non-empty string, got {self.name!r}")
+        if self.status not in STATUSES:
+            raise GoatlabInputError(
+                f"landmark {self.name!r}: unknown status {self.status!r} (expected one of {', '.join(STATUSES)})"
+            )
+        if self.status == "occluded":
+            if self.position is not None:
+                raise GoatlabInputError(
+                    f"landmark {self.name!r} is occluded but has a position (mark it 'unsure' to keep the position)"
+                )
+            return
+        if self.position is None:
+            raise GoatlabInputError(f"landmark {self.name!r} is {self.status} but has no position")
+        position = np.asarray(self.position, dtype=np.float64)
+        if position.shape != (3,):
+            raise GoatlabInputError(f"landmark {self.name!r}: position must be 3 numbers, got shape {position.shape}")
+        if not np.isfinite(position).all():
+            raise GoatlabInputError(f"landmark {self.name!r}: position has NaN or infinite values")
+        self.position = position
+
+    @property
+    def is_placed(self) -> bool:
+        """True for placed and unsure landmarks (those with a position)."""
+        return self.position is not None
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Landmark):
+            return NotImplemented
+        same_position = (self.position is None and other.position is None) or (
+            self.position is not None and other.position is not None and np.array_equal(self.position, other.position)
+        )
+        return self.name == other.name and self.status == other.status and same_position
+
+
+@dataclasses.dataclass(eq=False)
+class LandmarkSet:
+    """The landmarks of one scan.
+
+    Attributes:
+        landmarks: the landmarks in file order, names unique.
+        units: ``"m"`` or ``"mm"``, the unit of the positions.
+        scan: file name of the scan the landmarks were placed on ("" if unknown).
+    """
+
+    landmarks: list[Landmark] = dataclasses.field(default_factory=list)
+    units: str = "m"
+    scan: str = ""
+
+    def __post_init__(self) -> None:
+        if self.units not in UNITS_TO_METRES:
+            raise GoatlabInputError(f"unknown landmark units {self.units!r} (expected 'm' or 'mm')")
+        duplicates = sorted(name for name, count in Counter(self.names).items() if count > 1)
+        if duplicates:
+            raise GoatlabInputError(f"duplicate landmark names: {', '.join(duplicates)}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(lm.name for lm in self.landmarks)
+
+    def __len__(self) -> int:
+        return len(self.landmarks)
+
+    def __iter__(self) -> Iterator[Landmark]:
+        return iter(self.landmarks)
+
+    def __contains__(self, name: object) -> bool:
+        return any(lm.name == name for lm in self.landmarks)
+
+    def __getitem__(self, name: str) -> Landmark:
+        for lm in self.landmarks:
+            if lm.name == name:
+                return lm
+        raise KeyError(name)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, LandmarkSet):
+            return NotImplemented
+        return (self.units, self.scan, self.landmarks) == (other.units, other.scan, other.landmarks)
+
+    def positions(self, names: Sequence[str] = LANDMARK_NAMES) -> np.ndarray:
+        """(L, 3) float positions of ``names`` in ``units``; NaN rows for occluded or absent landmarks."""
+        out = np.full((len(names), 3), np.nan)
+        for i, name in enumerate(names):
+            if name in self and self[name].position is not None:
+                out[i] = self[name].position
+        return out
+
+    def weights(self, names: Sequence[str] = LANDMARK_NAMES) -> np.ndarray:
+        """(L,) float fit weights of ``names`` (:data:`STATUS_WEIGHTS`; 0 for absent landmarks)."""
+        return np.array([STATUS_WEIGHTS[self[n].status] if n in self else 0.0 for n in names])
+
+    def placed_positions(self) -> dict[str, np.ndarray]:
+        """Name -> (3,) position (``units``) of every placed or unsure landmark."""
+        return {lm.name: lm.position for lm in self.landmarks if lm.position is not None}
+
+    def in_units(self, units: str) -> LandmarkSet:
+        """A copy with positions converted to ``units`` (``"m"`` or ``"mm"``)."""
+        if units not in UNITS_TO_METRES:
+            raise GoatlabInputError(f"unknown landmark units {units!r} (expected 'm' or 'mm')")
+        scale = UNITS_TO_METRES[self.units] / UNITS_TO_METRES[units]
+        moved = [
+            Landmark(lm.name, lm.status, None if lm.position is None else lm.position * scale) for lm in self.landmarks
+        ]
+        return LandmarkSet(moved, units, self.scan)
+
+
+def _check_names(names: Iterable[str], allow_extra: bool, source: Path) -> None:
+    unknown = [n for n in names if n not in LANDMARK_NAMES]
+    if unknown and not allow_extra:
+        raise GoatlabInputError(
+            f"{source}: unknown landmark names {', '.join(map(repr, unknown))} "
+            "(see goatlab.model.skeleton.LANDMARK_NAMES)"
+        )
+
+
+def _read_text(path: str | os.PathLike) -> tuple[Path, str]:
+    p = Path(path)
+    if not p.is_file():
+        raise GoatlabInputError(f"{p}: landmarks file not found")
+    try:
+        return p, p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise GoatlabInputError(f"{p}: cannot read the landmarks file ({e})") from None
+
+
+def _landmark_from_json(entry: Any, index: int) -> Landmark:
+    if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+        raise GoatlabInputError(f"landmark #{index} must be an object with a string 'name'")
+    if "status" not in entry:
+        raise GoatlabInputError(f"landmark {entry['name']!r} has no 'status'")
+    position = entry.get("position")
+    if position is not None and not (
+        isinstance(position, list)
+        and len(position) == 3
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in position)
+    ):
+        raise GoatlabInputError(f"landmark {entry['name']!r}: position must be null or a list of 3 numbers")
+    return Landmark(entry["name"], entry["status"], None if position is None else np.asarray(position, float))
+
+
+def read_landmarks(path: str | os.PathLike, allow_extra: bool = False) -> LandmarkSet:
+    """Read a ``goatlab.landmarks/1`` JSON file; positions are returned in metres.
+
+    Raises:
+        GoatlabInputError: naming the file, for a missing or unreadable file, another format tag,
+            unknown units / statuses / names, duplicate names, malformed or non-finite positions.
+    """
+    p, text = _read_text(path)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise GoatlabInputError(f"{p}: not valid JSON ({e})") from None
+    fmt = data.get("format") if isinstance(data, dict) else None
+    if fmt != LANDMARKS_FORMAT:
+        if isinstance(fmt, str) and fmt.startswith("goatlab.landmarks/"):
+            raise GoatlabInputError(f"{p}: landmarks format {fmt!r} is not one this goatlab reads ({LANDMARKS_FORMAT})")
+        raise GoatlabInputError(
+            f"{p}: not a goatlab landmarks file (format tag {fmt or 'missing'!r}, expected {LANDMARKS_FORMAT!r})"
+        )
+    if not isinstance(data.get("landmarks"), list):
+        raise GoatlabInputError(f"{p}: 'landmarks' must be a list")
+    if "units" not in data:
+        raise GoatlabInputError(f"{p}: no 'units' given (expected 'm' or 'mm')")
+    scan = data.get("scan") or ""
+    try:
+        landmarks = [_landmark_from_json(entry, i) for i, entry in enumerate(data["landmarks"])]
+        result = LandmarkSet(landmarks, data["units"], str(scan))
+    except GoatlabInputError as e:
+        raise GoatlabInputError(f"{p}: {e}") from None
+    _check_names(result.names, allow_extra, p)
+    return result.in_units("m")
+
+
+def write_landmarks(path: str | os.PathLike, landmarks: LandmarkSet, keep_previous: bool = True) -> Path:
+    """Write ``landmarks`` as ``goatlab.landmarks/1`` JSON in its own units, atomically.
+
+    An existing file is kept as ``<stem>.prev<suffix>`` unless ``keep_previous`` is False.
+    """
+    header = json.dumps({"format": LANDMARKS_FORMAT, "units": landmarks.units, "scan": landmarks.scan})
+    entries = [
+        json.dumps({"name": lm.name, "status": lm.status,
+                    "position": None if lm.position is None else lm.position.tolist()}, allow_nan=False)
+        for lm in landmarks
+    ]  # fmt: skip
+    # one landmark a line: readable, and a changed landmark is a one-line diff
+    body = ",".join(f"\n  {entry}" for entry in entries) + ("\n" if entries else "")
+    text = header[:-1] + f', "landmarks": [{body}]}}\n'
+    return atomic_write_text(path, text, keep_previous)
+
+
+def read_pp(path: str | os.PathLike, units: str = "m", allow_extra: bool = False) -> LandmarkSet:
+    """Read a MeshLab PickPoints ``.pp`` file whose coordinates are in ``units``; returns metres.
+
+    ``active="0"`` points read as occluded (their coordinates dropped); ``goatlab_status="unsure"``
+    marks unsure ones.
+
+    Raises:
+        GoatlabInputError: naming the file, for a missing file, broken XML, a root other than
+            ``PickedPoints``, points without a name, bad numbers, unknown or duplicate names.
+    """
+    p, text = _read_text(path)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise GoatlabInputError(f"{p}: not a readable PickPoints XML file ({e})") from None
+    if root.tag != "PickedPoints":
+        raise GoatlabInputError(
+            f"{p}: not a MeshLab PickPoints file (root element <{root.tag}>, expected <PickedPoints>)"
+        )
+    data_file = root.find("DocumentData/DataFileName")
+    scan = data_file.get("name", "") if data_file is not None else ""
+    landmarks = []
+    try:
+        for i, point in enumerate(root.iter("point")):
+            name = point.get("name")
+            if not name:
+                raise GoatlabInputError(f"point #{i} has no name")
+            if point.get("active", "1") == "0":
+                landmarks.append(Landmark(name, "occluded"))
+                continue
+            try:
+                position = np.array([float(point.get(axis, "")) for axis in "xyz"])
+            except ValueError:
+                raise GoatlabInputError(f"point {name!r} needs numeric x, y and z") from None
+            landmarks.append(Landmark(name, point.get(PP_STATUS_ATTRIBUTE, "placed"), position))
+        result = LandmarkSet(landmarks, units, scan)
+    except GoatlabInputError as e:
+        raise GoatlabInputError(f"{p}: {e}") from None
+    _check_names(result.names, allow_extra, p)
+    return result.in_units("m")
+
+
+def write_pp(path: str | os.PathLike, landmarks: LandmarkSet, keep_previous: bool = True) -> Path:
+    """Write ``landmarks`` as a MeshLab PickPoints ``.pp`` file in its own units, atomically.
+
+    Occluded landmarks are written at 0, 0, 0 with ``active="0"``; unsure ones carry
+    ``goatlab_status="unsure"``. An existing file is kept as ``<stem>.prev<suffix>``.
+    """
+    now = datetime.datetime.now()
+    root = ET.Element("PickedPoints")
+    doc = ET.SubElement(root, "DocumentData")
+    ET.SubElement(doc, "DateTime", date=now.strftime("%Y-%m-%d"), time=now.strftime("%H:%M:%S"))
+    ET.SubElement(doc, "User", name="goatlab")
+    ET.SubElement(doc, "DataFileName", name=landmarks.scan)
+    ET.SubElement(doc, "templateName", name="")
+    for lm in landmarks:
+        xyz = lm.position if lm.position is not None else np.zeros(3)
+        attributes = {axis: repr(float(v)) for axis, v in zip("xyz", xyz)}
+        attributes.update(active="1" if lm.is_placed else "0", name=lm.name)
+        if lm.status == "unsure":
+            attributes[PP_STATUS_ATTRIBUTE] = "unsure"
+        ET.SubElement(root, "point", attributes)
+    ET.indent(root, space=" ")
+    text = "<!DOCTYPE PickedPoints>\n" + ET.tostring(root, encoding="unicode") + "\n"
+    return atomic_write_text(path, text, keep_previous)

@@ -1,0 +1,157 @@
+"""The model file (``*.npz``): SMPL/SMAL field names plus goatlab's own, read and written exactly.
+
+Fields (see ``shared/spec/interfaces.md``), N vertices, F faces, J joints, K shape components:
+``v_template (N,3)``, ``f (F,3)``, ``shapedirs (N,3,K)``, ``J_regressor (J,N)``, ``weights (N,J)``,
+``kintree_table (2,J)`` (row 0 parents, -1 for the root; row 1 joint ids), ``joint_names (J,)``,
+``shape_std (K,)``, ``landmark_names/landmark_faces/landmark_bary``, ``keypoint_names/keypoint_faces/
+keypoint_bary`` (measurement keypoints), ``part_labels (N,)`` with ``part_names``, ``format``, and
+optionally ``posedirs (N,3,9(J-1))``. Any other array is kept in ``extras`` and written back.
+
+Files are written deterministically (fixed zip timestamps), so the same model gives the same bytes,
+and atomically, keeping the previous version.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from goatlab.io.atomic import atomic_write
+from goatlab.io.errors import GoatlabInputError
+
+MODEL_FORMAT = "goatlab.model/1"
+
+_FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+@dataclasses.dataclass
+class ModelData:
+    """Plain numpy arrays of a goat model (metres; frame +Z up, +X to the head, +Y to the left).
+
+    ``shapedirs[:, :, k]`` is principal direction k scaled by its standard deviation
+    ``shape_std[k]`` (metres, RMS over vertices), so shape coefficients ``betas`` are standard normal.
+    """
+
+    v_template: np.ndarray  # (N, 3) float
+    f: np.ndarray  # (F, 3) int
+    shapedirs: np.ndarray  # (N, 3, K) float
+    J_regressor: np.ndarray  # (J, N) float
+    weights: np.ndarray  # (N, J) float
+    kintree_table: np.ndarray  # (2, J) int
+    joint_names: np.ndarray  # (J,) str
+    shape_std: np.ndarray  # (K,) float
+    landmark_names: np.ndarray  # (L,) str
+    landmark_faces: np.ndarray  # (L,) int
+    landmark_bary: np.ndarray  # (L, 3) float
+    keypoint_names: np.ndarray  # (P,) str
+    keypoint_faces: np.ndarray  # (P,) int
+    keypoint_bary: np.ndarray  # (P, 3) float
+    part_labels: np.ndarray  # (N,) int, index into part_names
+    part_names: np.ndarray  # (Q,) str
+    posedirs: np.ndarray | None = None  # (N, 3, 9 (J - 1)) float
+    extras: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    @property
+    def parents(self) -> np.ndarray:
+        """(J,) parent index of each joint, -1 for the root."""
+        return self.kintree_table[0].astype(np.int64)
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.v_template.shape[0])
+
+    @property
+    def num_joints(self) -> int:
+        return int(self.J_regressor.shape[0])
+
+    @property
+    def num_betas(self) -> int:
+        return int(self.shapedirs.shape[2])
+
+    def validate(self, source: str = "model") -> None:
+        """Check shapes and invariants; raise :class:`GoatlabInputError` naming ``source``."""
+        n, j = self.v_template.shape[0], len(self.joint_names)
+
+        def need(cond: bool, what: str) -> None:
+            if not cond:
+                raise GoatlabInputError(f"{source}: invalid goat model: {what}")
+
+        need(self.v_template.ndim == 2 and self.v_template.shape[1] == 3, "v_template must be (N, 3)")
+        need(bool(np.isfinite(self.v_template).all()), "v_template has NaN or infinite values")
+        need(self.f.ndim == 2 and self.f.shape[1] == 3 and len(self.f) > 0, "f must be (F, 3) and non-empty")
+        need(int(self.f.min()) >= 0 and int(self.f.max()) < n, "f refers to missing vertices")
+        need(self.shapedirs.shape[:2] == (n, 3), f"shapedirs must be ({n}, 3, K)")
+        need(self.shape_std.shape == (self.shapedirs.shape[2],), "shape_std must be (K,)")
+        need(self.J_regressor.shape == (j, n), f"J_regressor must be ({j}, {n})")
+        need(self.weights.shape == (n, j), f"weights must be ({n}, {j})")
+        need(bool(np.allclose(self.weights.sum(1), 1.0, atol=1e-4)), "skinning weights must sum to 1 per vertex")
+        need(self.kintree_table.shape == (2, j), f"kintree_table must be (2, {j})")
+        parents = self.parents
+        need(parents[0] == -1 and all(0 <= p < i for i, p in enumerate(parents[1:], 1)),
+             "kintree_table parents must precede their children, with the root first")  # fmt: skip
+        for kind in ("landmark", "keypoint"):
+            names, faces, bary = (getattr(self, f"{kind}_{x}") for x in ("names", "faces", "bary"))
+            need(faces.shape == (len(names),) and bary.shape == (len(names), 3), f"{kind} arrays disagree in length")
+            need(len(faces) == 0 or (faces.min() >= 0 and faces.max() < len(self.f)), f"{kind}_faces out of range")
+        need(self.part_labels.shape == (n,), f"part_labels must be ({n},)")
+        if self.posedirs is not None:
+            need(self.posedirs.shape == (n, 3, 9 * (j - 1)), f"posedirs must be ({n}, 3, {9 * (j - 1)})")
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """All fields as a flat dict of arrays, as stored in the file."""
+        out = {k.name: getattr(self, k.name) for k in dataclasses.fields(self) if k.name not in ("extras", "posedirs")}
+        if self.posedirs is not None:
+            out["posedirs"] = self.posedirs
+        out.update(self.extras)
+        out["format"] = np.array(MODEL_FORMAT)
+        return out
+
+
+_REQUIRED = [f.name for f in dataclasses.fields(ModelData) if f.name not in ("posedirs", "extras")]
+
+
+def save_model(model: ModelData, path: str | os.PathLike, keep_previous: bool = True) -> Path:
+    """Write ``model`` to ``path`` (a ``.npz``), atomically and deterministically."""
+    model.validate(str(path))
+    arrays = model.to_arrays()
+
+    def write(f: io.BufferedIOBase) -> None:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(arrays):
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=_FIXED_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.asanyarray(arrays[name]), allow_pickle=False)
+                zf.writestr(info, buf.getvalue())
+
+    return atomic_write(path, write, keep_previous)
+
+
+def load_model(path: str | os.PathLike) -> ModelData:
+    """Read a model file; raise :class:`GoatlabInputError` for a missing, foreign or broken file."""
+    p = Path(path)
+    if not p.is_file():
+        raise GoatlabInputError(f"{p}: model file not found")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise GoatlabInputError(f"{p}: not a readable .npz model file ({e})") from None
+    fmt = str(arrays.pop("format", ""))
+    if fmt != MODEL_FORMAT:
+        if fmt.startswith("goatlab.model/"):
+            raise GoatlabInputError(f"{p}: model format {fmt!r} is newer than this goatlab reads ({MODEL_FORMAT})")
+        raise GoatlabInputError(f"{p}: not a goatlab model (format tag {fmt or 'missing'!r}, expected {MODEL_FORMAT!r})")
+    missing = [k for k in _REQUIRED if k not in arrays]
+    if missing:
+        raise GoatlabInputError(f"{p}: goat model lacks the fields {', '.join(missing)}")
+    fields = {k: arrays.pop(k) for k in _REQUIRED}
+    posedirs = arrays.pop("posedirs", None)
+    model = ModelData(**fields, posedirs=posedirs, extras=arrays)
+    model.validate(str(p))
+    return model

@@ -1,0 +1,118 @@
+"""Build the rigged Saanen template and its initial shape space into a model file, from a seed.
+
+``goatlab template --out goatlab/data/goat_model.npz`` regenerates the shipped model bit-for-bit
+(the seed draws the herd whose PCA gives the shape space; the surface itself is deterministic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+import trimesh
+
+from goatlab.measure import keypoints_from_landmarks
+from goatlab.model.model_file import ModelData
+from goatlab.model.skeleton import JOINT_NAMES, LANDMARK_NAMES, MEASUREMENT_KEYPOINT_NAMES, PARENTS, PART_NAMES
+from goatlab.template.anatomy import ANATOMY_SD, GoatAnatomy, sample_herd
+from goatlab.template.body_plan import BodyPlan, body_plan
+from goatlab.template.rig import joint_regressor, part_labels, skinning_weights, surface_point
+from goatlab.template.shape_space import anatomy_directions, correspondence, pca_shape_space, shape_goat
+from goatlab.template.surface import loop_subdivision_matrix, mesh_field, project_to_surface, remesh_to
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class TemplateConfig:
+    """Knobs of the build (defaults make the shipped model)."""
+
+    seed: int = 0
+    voxel: float = 0.003  # marching-cubes grid, metres
+    base_vertices: int = 3600  # before Loop subdivision (the paper: 3,647)
+    herd_size: int = 120  # does sampled for the initial PCA shape space
+    max_components: int = 20
+
+
+def _probe_landmarks(mesh: trimesh.Trimesh, plan: BodyPlan) -> tuple[np.ndarray, np.ndarray]:
+    """Cast each landmark's probe ray; returns faces (32,) and barycentric coordinates (32, 3)."""
+    origins = np.stack([plan.probes[n].origin for n in LANDMARK_NAMES])
+    dirs = np.stack([plan.probes[n].direction for n in LANDMARK_NAMES])
+    loc, ray_idx, tri = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    missing = sorted(set(range(len(LANDMARK_NAMES))) - set(ray_idx.tolist()))
+    if missing:
+        raise RuntimeError(f"template landmark probes missed the surface: {[LANDMARK_NAMES[i] for i in missing]}")
+    order = np.argsort(ray_idx)
+    return tri[order], surface_point(mesh, tri[order], loc[order])
+
+
+def _surface_points(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest surface faces (P,) and barycentric coordinates (P, 3) of points (P, 3)."""
+    closest, _, tri = trimesh.proximity.closest_point(mesh, points)
+    return tri, surface_point(mesh, tri, closest)
+
+
+def build_surface(plan: BodyPlan, cfg: TemplateConfig) -> tuple[trimesh.Trimesh, trimesh.Trimesh, object]:
+    """The base mesh and its Loop subdivision snapped onto the implicit surface.
+
+    Returns:
+        (base mesh, subdivided mesh, sparse subdivision map (N_fine, N_base)).
+    """
+    fine = mesh_field(plan.primitives, cfg.voxel)
+    base = remesh_to(fine, cfg.base_vertices)
+    S, faces = loop_subdivision_matrix(base.faces, len(base.vertices))
+    verts = project_to_surface(plan.primitives, S @ base.vertices)
+    return base, trimesh.Trimesh(verts, faces, process=False), S
+
+
+def build_template(cfg: TemplateConfig = TemplateConfig()) -> ModelData:
+    """Build the whole model: surface, rig, landmarks, measurement keypoints, shape space."""
+    plan = body_plan(GoatAnatomy())
+    base, mesh, S = build_surface(plan, cfg)
+    log.info("surface: base %d vertices, subdivided %d", len(base.vertices), len(mesh.vertices))
+    w_base = skinning_weights(plan.primitives, base.vertices, base.faces)
+    weights = np.asarray(S @ w_base)
+    weights = weights / weights.sum(axis=1, keepdims=True)
+    labels = part_labels(plan.primitives, mesh.vertices)
+    regressor = joint_regressor(mesh, plan.joint_array())
+    lmk_faces, lmk_bary = _probe_landmarks(mesh, plan)
+    lmk_pos = np.einsum("lk,lkc->lc", lmk_bary, mesh.triangles[lmk_faces])
+    kp = keypoints_from_landmarks(mesh, dict(zip(LANDMARK_NAMES, lmk_pos)))
+    kp_faces, kp_bary = _surface_points(mesh, np.stack([kp[n] for n in MEASUREMENT_KEYPOINT_NAMES]))
+
+    corr = correspondence(plan.primitives, mesh.vertices)
+    rng = np.random.default_rng(cfg.seed)
+    herd = sample_herd(cfg.herd_size, rng)
+    disp = np.stack([shape_goat(corr, an) - mesh.vertices for an in herd])
+    shapedirs, shape_std = pca_shape_space(disp, cfg.max_components)
+    anat = anatomy_directions(corr, mesh.vertices)
+    log.info("shape space: %d components from %d does", shapedirs.shape[2], len(herd))
+
+    f32 = np.float32
+    return ModelData(
+        v_template=mesh.vertices.astype(f32),
+        f=mesh.faces.astype(np.int32),
+        shapedirs=shapedirs.astype(f32),
+        J_regressor=regressor.astype(f32),
+        weights=weights.astype(f32),
+        kintree_table=np.stack([np.array(PARENTS), np.arange(len(PARENTS))]).astype(np.int32),
+        joint_names=np.array(JOINT_NAMES),
+        shape_std=shape_std.astype(f32),
+        landmark_names=np.array(LANDMARK_NAMES),
+        landmark_faces=lmk_faces.astype(np.int32),
+        landmark_bary=lmk_bary.astype(f32),
+        keypoint_names=np.array(MEASUREMENT_KEYPOINT_NAMES),
+        keypoint_faces=kp_faces.astype(np.int32),
+        keypoint_bary=kp_bary.astype(f32),
+        part_labels=labels.astype(np.int8),
+        part_names=np.array(PART_NAMES),
+        extras={
+            "anatomy_names": np.array(GoatAnatomy.names()),
+            "anatomy_sd": np.array([ANATOMY_SD[n] for n in GoatAnatomy.names()], dtype=f32),
+            "anatomy_dirs": anat.astype(f32),
+            "template_seed": np.array(cfg.seed),
+            "base_faces": base.faces.astype(np.int32),
+            "base_vertices": base.vertices.astype(f32),
+        },
+    )

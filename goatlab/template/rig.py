@@ -1,0 +1,122 @@
+"""Rigging the template: skinning weights, the joint regressor, part labels, surface points.
+
+Weights start from the body plan itself: every vertex belongs to the primitives it is made of (a
+softmax of their distances), each primitive to its bone(s); diffusion over the surface then blends
+them across the joints, and the 4 largest influences per vertex are kept (game-engine and glTF
+friendly, and exact in the exported ``.glb``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+from scipy.optimize import nnls
+
+from goatlab.model.skeleton import JOINT_INDEX, NUM_JOINTS, PART_NAMES
+from goatlab.template.primitives import Primitive
+from goatlab.template.surface import primitive_distances
+
+MAX_INFLUENCES = 4
+
+
+def primitive_membership(primitives: list[Primitive], points: np.ndarray, tau: float = 0.006) -> np.ndarray:
+    """(P, Q) soft membership of points in primitives: softmax of -distance / tau (rows sum to 1)."""
+    d = primitive_distances(primitives, points)
+    z = -(d - d.min(axis=1, keepdims=True)) / tau
+    e = np.exp(np.maximum(z, -60.0))
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def _uniform_laplacian_step(faces: np.ndarray, n: int) -> sp.csr_matrix:
+    """(N, N) row-stochastic averaging over each vertex's 1-ring."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    a = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    return sp.diags(1.0 / deg) @ a
+
+
+def keep_largest(weights: np.ndarray, k: int = MAX_INFLUENCES) -> np.ndarray:
+    """Zero all but the ``k`` largest weights of each row and renormalise. (N, J) -> (N, J)."""
+    idx = np.argsort(-weights, axis=1)[:, k:]
+    w = weights.copy()
+    np.put_along_axis(w, idx, 0.0, axis=1)
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def skinning_weights(
+    primitives: list[Primitive], vertices: np.ndarray, faces: np.ndarray, smooth_iterations: int = 12
+) -> np.ndarray:
+    """Smooth skinning weights from the body plan.
+
+    Args:
+        primitives: the body plan's primitives (each names its bone or bones).
+        vertices: (N, 3) surface, metres.
+        faces: (F, 3).
+        smooth_iterations: 1-ring diffusion steps (each spreads the blend by about one edge).
+
+    Returns:
+        (N, 41) weights, at most :data:`MAX_INFLUENCES` non-zero per row, rows summing to 1.
+    """
+    member = primitive_membership(primitives, vertices)
+    w = np.zeros((len(vertices), NUM_JOINTS))
+    for q, prim in enumerate(primitives):
+        for bone, bw in prim.bone_weights(vertices).items():
+            w[:, JOINT_INDEX[bone]] += member[:, q] * bw
+    step = _uniform_laplacian_step(faces, len(vertices))
+    for _ in range(smooth_iterations):
+        w = 0.5 * w + 0.5 * (step @ w)
+    return keep_largest(w)
+
+
+def part_labels(primitives: list[Primitive], vertices: np.ndarray) -> np.ndarray:
+    """(N,) int part code (index into ``PART_NAMES``) of each vertex: its dominant primitive's part."""
+    member = primitive_membership(primitives, vertices)
+    codes = np.array([PART_NAMES.index(p.part) for p in primitives])
+    return codes[member.argmax(axis=1)]
+
+
+def _sphere_directions() -> np.ndarray:
+    """(26, 3) unit directions to the faces, edges and corners of a cube."""
+    g = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if (x, y, z) != (0, 0, 0)], float)
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+
+def surface_point(mesh: trimesh.Trimesh, face: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(P, 3) barycentric coordinates of points (P, 3) on the given faces (P,)."""
+    return trimesh.triangles.points_to_barycentric(mesh.triangles[face], point)
+
+
+def joint_regressor(mesh: trimesh.Trimesh, joints: np.ndarray, prior_weight: float = 1e-3) -> np.ndarray:
+    """A sparse joint regressor: each joint as a convex combination of surface points around it.
+
+    Rays from the joint in 26 directions hit the surface around it; the joint is written as a
+    non-negative combination of those hits (summing to 1, exact to well under a millimetre), pulled
+    toward weights that favour near hits, then spread to the hit triangles' vertices.
+
+    Args:
+        mesh: the template surface.
+        joints: (J, 3) joint positions inside the body, metres.
+        prior_weight: strength of the pull toward near hits.
+
+    Returns:
+        (J, N) regressor, rows summing to 1, ``R @ vertices`` reproduces ``joints``.
+    """
+    dirs = _sphere_directions()
+    reg = np.zeros((len(joints), len(mesh.vertices)))
+    for j, p in enumerate(joints):
+        origins = np.repeat(p[None], len(dirs), axis=0)
+        loc, ray_idx, tri = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+        dist = np.linalg.norm(loc - p, axis=1)
+        prior = 1.0 / np.maximum(dist, 1e-3) ** 2
+        prior /= prior.sum()
+        big = 1e3
+        a = np.vstack([big * loc.T, big * np.ones((1, len(loc))), np.sqrt(prior_weight) * np.eye(len(loc))])
+        b = np.concatenate([big * p, [big], np.sqrt(prior_weight) * prior])
+        c, _ = nnls(a, b, maxiter=2000)
+        c /= c.sum()
+        bary = surface_point(mesh, tri, loc)
+        for ck, t, bk in zip(c, tri, bary):
+            reg[j, mesh.faces[t]] += ck * bk
+    return reg

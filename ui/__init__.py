@@ -1,0 +1,1 @@
+"""goatlab's viser browser apps (installed as ``goatlab.ui``); the library never imports them."""

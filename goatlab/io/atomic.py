@@ -39,6 +39,10 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], kee
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        # mkstemp makes the file private (0600); give it the mode an ordinary new file would get.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_name, 0o666 & ~umask)
         if keep_previous and target.exists():
             os.replace(target, previous_version_path(target))
         os.replace(tmp_name, target)

@@ -114,7 +114,7 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     us = an.udder_size
     udder = np.array(J["udder"])
     J["udder_half_l"] = tuple(udder + us * np.array([0.005, 0.036, -0.06]))
-    J["teat_l"] = tuple(udder + us * np.array([0.02, 0.046, -0.125]))
+    J["teat_l"] = tuple(udder + us * np.array([0.018, 0.046, -0.105]))  # the teat base
 
     joints: dict[str, np.ndarray] = {}
     for name, p in J.items():
@@ -131,9 +131,9 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     # x, top z, bottom z, half width, taper
     keys = np.array([
         [-0.425, 0.675, 0.585, 0.040, -0.1],
-        [-0.370, 0.710, 0.495, 0.072, -0.2],
-        [-0.250, 0.717, 0.427, 0.092, -0.2],
-        [-0.120, 0.717, 0.377, 0.108, 0.05],
+        [-0.370, 0.710, 0.495, 0.085, 0.35],
+        [-0.250, 0.717, 0.427, 0.100, 0.4],
+        [-0.120, 0.717, 0.377, 0.108, 0.15],
         [0.000, 0.718, 0.332, 0.122, 0.15],
         [0.120, 0.710, 0.326, 0.116, 0.05],
         [0.220, 0.704, 0.330, 0.106, -0.15],
@@ -182,7 +182,7 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     # ---- fore limbs ----
     lb = s(0.035)
     limb(wj["scapula_l"] + s(np.array([0.02, -0.02, 0.05])), wj["shoulder_l"], s(np.array([0.022, 0.06])), s(np.array([0.035, 0.05])), "scapula_l", "body", lb, child="shoulder_l")
-    limb(wj["shoulder_l"], wj["elbow_l"], s(np.array([0.042, 0.052])), s(np.array([0.038, 0.042])), "shoulder_l", "fore_legs", lb, child="elbow_l")
+    limb(wj["shoulder_l"], wj["elbow_l"], s(np.array([0.038, 0.046])), s(np.array([0.038, 0.042])), "shoulder_l", "fore_legs", s(0.05), child="elbow_l")
     limb(wj["elbow_l"], wj["carpus_l"], s(np.array([0.030, 0.034])), s(np.array([0.021, 0.023])), "elbow_l", "fore_legs", s(0.02), child="carpus_l")
     ellipsoid(wj["carpus_l"], I3, s(np.array([0.024, 0.023, 0.03])), "carpus_l", "fore_legs", s(0.015))
     limb(wj["carpus_l"], wj["fore_fetlock_l"], s(np.array([0.0165, 0.0175])), s(np.array([0.0155, 0.0165])), "carpus_l", "fore_legs", s(0.012), child="fore_fetlock_l")
@@ -203,15 +203,10 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
         for dy in (0.0115, -0.0115):
             c = h + s(np.array([0.014, dy, -0.007]))
             c[2] = s(0.022)  # soles on the ground
-            prims.append(Ellipsoid(bone=bone, part="fore_legs" if "fore" in bone else "hind_legs", blend=s(0.003), center=c, axes=pitch, radii=s(np.array([0.034, 0.0115, 0.021]))))
-            c2 = c.copy()
-            c2[1] = -c2[1]
-            ax = pitch.copy()
-            ax[1, :], ax[:, 1] = -ax[1, :], -ax[:, 1]
-            prims.append(Ellipsoid(bone=mirror_name(bone), part=prims[-1].part, blend=s(0.003), center=c2, axes=ax, radii=prims[-1].radii.copy()))
+            ellipsoid(c, pitch, s(np.array([0.034, 0.0115, 0.021])), bone, "fore_legs" if "fore" in bone else "hind_legs", s(0.003))
 
     # ---- pelvis bones under the skin: hips (tuber coxae) and pins (tuber ischii) ----
-    ellipsoid(W((-0.17, 0.0905 * hipw, 0.70 + rise)), I3, s(np.array([0.04, 0.025, 0.03])), "pelvis", "body", s(0.04))
+    ellipsoid(W((-0.17, 0.107 * hipw, 0.69 + rise)), I3, s(np.array([0.05, 0.026, 0.03])), "pelvis", "body", s(0.06))
     ellipsoid(W((-0.395, 0.040 * hipw, 0.655 + rise)), I3, s(np.array([0.025, 0.02, 0.022])), "pelvis", "body", s(0.02))
 
     # ---- neck, head, ears ----
@@ -245,8 +240,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     usz = s(us)
     prims.append(Ellipsoid(bone="udder", part="udder", blend=s(0.03), center=wj["udder"] + usz * np.array([0.0, 0.0, 0.005]), axes=I3, radii=usz * np.array([0.07, 0.055, 0.045])))
     ellipsoid(wj["udder_half_l"], I3, usz * np.array([0.058, 0.045, 0.058]), "udder_half_l", "udder", s(0.03))
-    teat_top = wj["teat_l"] + usz * np.array([-0.01, -0.003, 0.03])
-    limb(teat_top, wj["teat_l"] - usz * np.array([-0.006, 0.0, 0.012]), usz * np.array([0.012, 0.012]), usz * np.array([0.009, 0.009]), "teat_l", "udder", s(0.012))
+    teat_top = wj["teat_l"] + usz * np.array([-0.006, -0.002, 0.025])
+    limb(teat_top, wj["teat_l"] + usz * np.array([0.008, 0.003, -0.035]), usz * np.array([0.0125, 0.0125]), usz * np.array([0.0105, 0.0105]), "teat_l", "udder", s(0.012))
 
     # ---- landmark probes (origin inside the body, direction outward) ----
     def probe(origin, direction) -> Probe:
@@ -268,7 +263,7 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
         "mid_back": probe(W((0.02, 0.0, 0.60)), (0.0, 0.0, 1.0)),
         "teat_l": probe(wj["teat_l"], (0.0, 0.0, -1.0)),
         "sacrum": probe(W((-0.22, 0.0, 0.62 + rise)), (0.0, 0.0, 1.0)),
-        "hip_l": probe(W((-0.17, 0.098 * hipw, 0.69 + rise)), (0.0, 1.0, 0.55)),
+        "hip_l": probe(W((-0.17, 0.06 * hipw, 0.69 + rise)), (0.0, 1.0, 0.55)),
         "pin_l": probe(W((-0.38, 0.040 * hipw, 0.655 + rise)), (-1.0, 0.25, 0.0)),
         "tail_base": probe(wj["tail_1"], (0.0, 0.0, 1.0)),
         "stifle_l": probe(wj["stifle_l"], (1.0, 0.6, 0.0)),

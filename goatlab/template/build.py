@@ -36,15 +36,26 @@ class TemplateConfig:
 
 
 def _probe_landmarks(mesh: trimesh.Trimesh, plan: BodyPlan) -> tuple[np.ndarray, np.ndarray]:
-    """Cast each landmark's probe ray; returns faces (32,) and barycentric coordinates (32, 3)."""
-    origins = np.stack([plan.probes[n].origin for n in LANDMARK_NAMES])
-    dirs = np.stack([plan.probes[n].direction for n in LANDMARK_NAMES])
-    loc, ray_idx, tri = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
-    missing = sorted(set(range(len(LANDMARK_NAMES))) - set(ray_idx.tolist()))
-    if missing:
-        raise RuntimeError(f"template landmark probes missed the surface: {[LANDMARK_NAMES[i] for i in missing]}")
-    order = np.argsort(ray_idx)
-    return tri[order], surface_point(mesh, tri[order], loc[order])
+    """Cast each landmark's probe ray; returns faces (32,) and barycentric coordinates (32, 3).
+
+    A ray that slips through between two triangles (it can, exactly on an edge of a symmetric mesh)
+    is cast again with its direction tilted by a milliradian.
+    """
+    faces = np.full(len(LANDMARK_NAMES), -1)
+    points = np.zeros((len(LANDMARK_NAMES), 3))
+    tilt = np.array([1e-3, -7e-4, 5e-4])
+    for attempt in range(4):
+        todo = np.flatnonzero(faces < 0)
+        if len(todo) == 0:
+            break
+        origins = np.stack([plan.probes[LANDMARK_NAMES[i]].origin for i in todo])
+        dirs = np.stack([plan.probes[LANDMARK_NAMES[i]].direction for i in todo]) + attempt * tilt
+        loc, ray_idx, tri = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+        faces[todo[ray_idx]] = tri
+        points[todo[ray_idx]] = loc
+    if (faces < 0).any():
+        raise RuntimeError(f"template landmark probes missed the surface: {[LANDMARK_NAMES[i] for i in np.flatnonzero(faces < 0)]}")
+    return faces, surface_point(mesh, faces, points)
 
 
 def _surface_points(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

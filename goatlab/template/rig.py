@@ -1,7 +1,7 @@
 """Rigging the template: skinning weights, the joint regressor, part labels, surface points.
 
 Weights start from the body plan itself: every vertex belongs to the primitives it is made of (a
-softmax of their distances), each primitive to its bone(s); diffusion over the surface then blends
+softmax of their distances), each primitive to its bone(s); an implicit heat step over the surface then blends
 them across the joints, and the 4 largest influences per vertex are kept (game-engine and glTF
 friendly, and exact in the exported ``.glb``).
 """
@@ -12,6 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 from scipy.optimize import nnls
+from scipy.sparse.linalg import splu
 
 from goatlab.model.skeleton import JOINT_INDEX, NUM_JOINTS, PART_NAMES
 from goatlab.template.primitives import Primitive
@@ -28,13 +29,19 @@ def primitive_membership(primitives: list[Primitive], points: np.ndarray, tau: f
     return e / e.sum(axis=1, keepdims=True)
 
 
-def _uniform_laplacian_step(faces: np.ndarray, n: int) -> sp.csr_matrix:
-    """(N, N) row-stochastic averaging over each vertex's 1-ring."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    a = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
-    deg = np.asarray(a.sum(axis=1)).ravel()
-    return sp.diags(1.0 / deg) @ a
+def _heat_operator(vertices: np.ndarray, faces: np.ndarray, blend: float):
+    """Factorised implicit heat step ``(I + t L)^-1`` on the surface graph, ``t = blend^2``.
+
+    ``L`` weighs each edge by 1 / length^2, so the blend spreads over about ``blend`` metres whatever
+    the tessellation. Returns a solver for (N, k) right-hand sides.
+    """
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    e, length = mesh.edges_unique, mesh.edges_unique_length
+    w = 1.0 / length**2
+    n = len(vertices)
+    adj = sp.coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    lap = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+    return splu((sp.eye(n) + blend**2 * lap).tocsc()).solve
 
 
 def keep_largest(weights: np.ndarray, k: int = MAX_INFLUENCES) -> np.ndarray:
@@ -45,16 +52,23 @@ def keep_largest(weights: np.ndarray, k: int = MAX_INFLUENCES) -> np.ndarray:
     return w / w.sum(axis=1, keepdims=True)
 
 
-def skinning_weights(
-    primitives: list[Primitive], vertices: np.ndarray, faces: np.ndarray, smooth_iterations: int = 12
-) -> np.ndarray:
+# Blend length of the skinning weights across a joint (metres), and the shorter one for appendages
+# that are themselves shorter than that (teats), which would otherwise be washed out by their udder.
+BLEND_LENGTH = 0.032
+SHORT_BLEND = {"teat_l": 0.01, "teat_r": 0.01}
+
+
+def skinning_weights(primitives: list[Primitive], vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Smooth skinning weights from the body plan.
+
+    Each vertex's rigid bone assignment (its primitives' bones, by membership) is diffused over the
+    surface by an implicit heat step of :data:`BLEND_LENGTH` (:data:`SHORT_BLEND` for the bones
+    named there), then the largest :data:`MAX_INFLUENCES` are kept.
 
     Args:
         primitives: the body plan's primitives (each names its bone or bones).
         vertices: (N, 3) surface, metres.
         faces: (F, 3).
-        smooth_iterations: 1-ring diffusion steps (each spreads the blend by about one edge).
 
     Returns:
         (N, 41) weights, at most :data:`MAX_INFLUENCES` non-zero per row, rows summing to 1.
@@ -64,10 +78,12 @@ def skinning_weights(
     for q, prim in enumerate(primitives):
         for bone, bw in prim.bone_weights(vertices).items():
             w[:, JOINT_INDEX[bone]] += member[:, q] * bw
-    step = _uniform_laplacian_step(faces, len(vertices))
-    for _ in range(smooth_iterations):
-        w = 0.5 * w + 0.5 * (step @ w)
-    return keep_largest(w)
+    short = [JOINT_INDEX[n] for n in SHORT_BLEND]
+    rest = [j for j in range(NUM_JOINTS) if j not in short]
+    w[:, rest] = _heat_operator(vertices, faces, BLEND_LENGTH)(w[:, rest])
+    for name, j in zip(SHORT_BLEND, short):
+        w[:, j] = _heat_operator(vertices, faces, SHORT_BLEND[name])(w[:, j])
+    return keep_largest(np.maximum(w, 0.0))
 
 
 def part_labels(primitives: list[Primitive], vertices: np.ndarray) -> np.ndarray:

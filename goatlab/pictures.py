@@ -1,0 +1,88 @@
+"""Pictures of a goat model: the template from several sides, posed rigs with their skeleton, and the
+six measurements drawn on the goat (headless PNGs for the docs and the demo)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from goatlab.measure.goat import measure_model_mesh, model_keypoints
+from goatlab.measure.girth import fit_plane, girth_section
+from goatlab.model.goat_model import GoatModel
+from goatlab.model.model_file import ModelData
+from goatlab.model.poses import POSE_NAMES, example_pose
+from goatlab.render import Overlay, render
+
+# Part colours for the part-label picture (order of PART_NAMES).
+_PART_COLORS = np.array([
+    [0.95, 0.93, 0.86], [0.85, 0.55, 0.45], [0.9, 0.8, 0.5], [0.45, 0.6, 0.85],
+    [0.45, 0.8, 0.6], [0.95, 0.6, 0.75], [0.7, 0.5, 0.85], [0.6, 0.4, 0.3],
+])  # fmt: skip
+
+
+def skeleton_segments(joints: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(J - 1, 2, 3) bone segments from each joint to its parent."""
+    return np.array([[joints[i], joints[p]] for i, p in enumerate(parents) if p >= 0])
+
+
+def posed(model: ModelData, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (N, 3) and joints (J, 3) of the mean goat in ``pose`` (J, 3)."""
+    gm = GoatModel(model, dtype=torch.float64)
+    with torch.no_grad():
+        out = gm(pose=torch.as_tensor(pose, dtype=torch.float64)[None])
+    return out.vertices[0].numpy(), out.joints[0].numpy()
+
+
+def template_pictures(model: ModelData, out_dir: Path) -> list[Path]:
+    """Side, front, top, three-quarter and part views of the template, and each example pose with
+    its skeleton drawn. Returns the PNG paths."""
+    v, f = model.v_template.astype(np.float64), model.f
+    paths = [render(v, f, out_dir / f"template_{view}.png", view=view, title=f"goatlab template: {view}")
+             for view in ("side", "front", "top", "three_quarter", "rear_quarter")]  # fmt: skip
+    paths.append(render(v, f, out_dir / "template_parts.png", view="three_quarter", colors=_PART_COLORS[model.part_labels],
+                        title="part labels"))  # fmt: skip
+    lmk = np.einsum("lk,lkc->lc", model.landmark_bary, v[f[model.landmark_faces]])
+    paths.append(render(v, f, out_dir / "template_landmarks.png", view="three_quarter",
+                        overlays=[Overlay(points=lmk, point_color="red")], title="the 32 landmarks"))  # fmt: skip
+    for name in POSE_NAMES:
+        pv, pj = posed(model, example_pose(name))
+        ov = Overlay(points=pj, point_color="darkred", segments=skeleton_segments(pj, model.parents))
+        paths.append(render(pv, f, out_dir / f"pose_{name}.png", view="three_quarter", overlays=[ov], opacity=0.45,
+                            title=f"pose: {name}"))  # fmt: skip
+    return paths
+
+
+def measurement_picture(model: ModelData, path: Path, vertices: np.ndarray | None = None) -> Path:
+    """The goat with its measurement keypoints, the lines measured and the girth loop, labelled in mm."""
+    v = model.v_template.astype(np.float64) if vertices is None else vertices
+    m = measure_model_mesh(model, v)
+    kp = model_keypoints(model, v)
+    ground = v[:, 2].min()
+
+    def foot(p: np.ndarray) -> np.ndarray:
+        return np.array([p[0], p[1], ground])
+
+    segs = [
+        [kp["shoulder_point_r"], kp["pin_r"]],
+        [kp["withers_top"], foot(kp["withers_top"])],
+        [kp["sacrum_top"], foot(kp["sacrum_top"])],
+        [kp["chest_l"], kp["chest_r"]],
+        [kp["hip_l"], kp["hip_r"]],
+    ]
+    ring = np.stack([kp[f"girth_{i:02d}"] for i in range(12)])
+    centroid, normal = fit_plane(ring)
+    loop = girth_section(trimesh.Trimesh(v, model.f, process=False), centroid, normal)
+    segs += [[loop[i], loop[(i + 1) % len(loop)]] for i in range(len(loop))]
+    labels = [f"BL {m.body_length:.0f}", f"BH {m.body_height:.0f}", f"HH {m.hip_height:.0f}",
+              f"CW {m.chest_width:.0f}", f"HW {m.hip_width:.0f}", f"CG {m.chest_girth:.0f}"]  # fmt: skip
+    label_pts = np.array([
+        (kp["shoulder_point_r"] + kp["pin_r"]) / 2, (kp["withers_top"] + foot(kp["withers_top"])) / 2,
+        (kp["sacrum_top"] + foot(kp["sacrum_top"])) / 2, kp["chest_r"], kp["hip_r"], loop[np.argmin(loop[:, 2])],
+    ])  # fmt: skip
+    ov = Overlay(points=np.stack(list(kp.values())), point_color="red", segments=np.array(segs), segment_color="blue",
+                 labels=labels, label_points=label_pts)  # fmt: skip
+    return render(v, model.f, path, view="three_quarter", overlays=[ov], opacity=0.55, title="goatlab: body measurements (mm)")
+

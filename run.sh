@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# goatlab set-up and entry point for a fresh machine (no venv, no torch needed beforehand).
+#   bash run.sh demo   install everything, then measure the shipped goat and draw it (out/demo/)
+#   bash run.sh test   install everything, then run the test suite
+# Anything after the first word is passed on (to `goatlab demo` or to pytest).
+set -euo pipefail
+cd "$(dirname "$0")"
+what="${1:-demo}"
+shift || true
+
+venv=.venv
+stamp="$venv/.goatlab-installed"
+want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  python3 -m venv "$venv"
+  "$venv/bin/python" -m pip install --quiet --upgrade pip
+  # torch is pinned in pyproject.toml (2.13.0, the CPU build); an unpinned torch pulls GBs of CUDA.
+  "$venv/bin/python" -m pip install --quiet -e ".[dev]"
+  echo "$want" > "$stamp"
+fi
+
+case "$what" in
+  demo) exec "$venv/bin/goatlab" demo "$@" ;;
+  test) exec "$venv/bin/python" -m pytest -q "$@" ;;
+  *) echo "usage: bash run.sh [demo|test] [args...]" >&2; exit 2 ;;
+esac

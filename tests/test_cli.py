@@ -1,0 +1,99 @@
+"""The `goatlab` command: info, measure (model topology, fit folder, foreign topology + landmarks),
+and one-line errors for user mistakes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from goatlab.cli import main
+from goatlab.io.landmarks import Landmark, LandmarkSet, write_landmarks, write_pp
+from goatlab.io.meshes import save_mesh
+from goatlab.model import ModelData
+
+
+def _run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_info_json(capsys) -> None:
+    code, out, _ = _run(capsys, "info", "--json")
+    info = json.loads(out)
+    assert code == 0 and info["joints"] == 41 and info["landmarks"] == 32 and info["shape_components"] > 0
+    assert 12_000 <= info["vertices"] <= 16_000 and len(info["joint_names"]) == 41 and len(info["landmark_names"]) == 32
+    mm = info["mean_measurements"]
+    assert mm["format"] == "goatlab.measurements/1" and mm["units"] == "mm"
+    assert mm["body_height"] == pytest.approx(715, rel=0.03)
+
+
+def test_console_script_runs() -> None:
+    r = subprocess.run([sys.executable, "-m", "goatlab.cli", "info"], capture_output=True, text=True, check=True)
+    assert "41 joints" in r.stdout
+
+
+def _template_landmarks(model: ModelData) -> LandmarkSet:
+    pts = np.einsum("lk,lkc->lc", model.landmark_bary, model.v_template[model.f[model.landmark_faces]])
+    return LandmarkSet([Landmark(str(n), "placed", p.astype(float)) for n, p in zip(model.landmark_names, pts)], "m", "x")
+
+
+def test_measure_model_mesh_fit_folder_and_foreign_mesh(capsys, tmp_path, model_data: ModelData) -> None:
+    save_mesh(tmp_path / "rest.ply", model_data.v_template, model_data.f)
+    _, out, _ = _run(capsys, "info", "--json")
+    mean = json.loads(out)["mean_measurements"]
+    code, out, _ = _run(capsys, "measure", str(tmp_path / "rest.ply"), "--json", "--out", str(tmp_path / "m.json"))
+    m = json.loads(out)
+    assert code == 0 and m == json.loads((tmp_path / "m.json").read_text())
+    for k in ("body_length", "body_height", "hip_height", "chest_width", "hip_width", "chest_girth"):
+        assert m[k] == pytest.approx(mean[k], abs=0.01)
+    # A fit folder (rest.ply inside) measures the same.
+    code, out, _ = _run(capsys, "measure", str(tmp_path), "--json")
+    assert json.loads(out)["body_height"] == pytest.approx(m["body_height"], abs=0.01)
+    # The base mesh before subdivision is another topology: measured from landmarks, in millimetres.
+    base = trimesh.Trimesh(model_data.extras["base_vertices"] * 1000.0, model_data.extras["base_faces"], process=False)
+    save_mesh(tmp_path / "scan_mm.ply", base.vertices, base.faces)
+    lms = _template_landmarks(model_data)
+    write_landmarks(tmp_path / "scan.landmarks.json", lms.in_units("mm"))
+    write_pp(tmp_path / "scan.pp", lms)
+    for lmk_file in ("scan.landmarks.json", "scan.pp"):
+        code, out, _ = _run(capsys, "measure", str(tmp_path / "scan_mm.ply"), "--landmarks", str(tmp_path / lmk_file), "--json")
+        other = json.loads(out)
+        assert code == 0
+        for k in ("body_length", "body_height", "hip_height", "chest_width", "hip_width", "chest_girth"):
+            assert other[k] == pytest.approx(m[k], rel=0.03), (lmk_file, k)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["measure", "nope.ply"], "not found"),
+        (["measure", "{tmp}"], "no rest.ply"),
+        (["measure", "{tmp}/box.ply"], "--landmarks"),
+        (["measure", "{tmp}/box.ply", "--landmarks", "{tmp}/bad.landmarks.json"], "unknown landmark"),
+        (["measure", "{tmp}/empty.ply"], "empty.ply"),
+        (["info", "--model", "{tmp}/box.ply"], "box.ply"),
+        (["measure", "{tmp}/box.ply", "--landmarks", "{tmp}/box.ply"], "box.ply"),
+    ],
+)
+def test_user_mistakes_give_one_line(capsys, tmp_path, argv: list[str], message: str) -> None:
+    trimesh.creation.box((1.0, 0.3, 0.7)).export(tmp_path / "box.ply")
+    (tmp_path / "empty.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nend_header\n")
+    (tmp_path / "bad.landmarks.json").write_text(json.dumps({"format": "goatlab.landmarks/1", "units": "m", "scan": "box.ply",
+        "landmarks": [{"name": "horn", "status": "placed", "position": [0, 0, 0]}]}))  # fmt: skip
+    code, out, err = _run(capsys, *[a.replace("{tmp}", str(tmp_path)) for a in argv])
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("goatlab: error:") and message in lines[0], err
+
+
+def test_measure_never_overwrites_its_input(capsys, tmp_path, model_data: ModelData) -> None:
+    save_mesh(tmp_path / "rest.ply", model_data.v_template, model_data.f)
+    before = (tmp_path / "rest.ply").read_bytes()
+    code, _, err = _run(capsys, "measure", str(tmp_path / "rest.ply"), "--out", str(tmp_path / "rest.ply"))
+    assert code == 2 and "overwrite" in err and (tmp_path / "rest.ply").read_bytes() == before

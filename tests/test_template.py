@@ -1,0 +1,176 @@
+"""The shipped template: surface quality, rig, bends that keep the surface whole, landmarks, shape
+space and the mean measurements against the paper's means."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pymeshlab
+import pytest
+import scipy.sparse as sp
+import torch
+import trimesh
+
+from goatlab.measure.goat import measure_model_mesh
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, save_model
+from goatlab.model.poses import POSE_NAMES, example_pose
+from goatlab.model.skeleton import JOINT_INDEX, JOINT_NAMES, LANDMARK_NAMES, PART_NAMES
+from goatlab.template.anatomy import GoatAnatomy
+from goatlab.template.body_plan import body_plan
+from goatlab.template.build import TemplateConfig, build_template
+from goatlab.template.surface import loop_subdivision_matrix
+
+PAPER_MEANS_MM = {"body_length": 779, "body_height": 715, "hip_height": 740, "chest_width": 214, "hip_width": 231,
+                  "chest_girth": 945}  # fmt: skip
+
+
+def _mesh(model: ModelData, v: np.ndarray | None = None) -> trimesh.Trimesh:
+    return trimesh.Trimesh(model.v_template if v is None else v, model.f, process=False)
+
+
+def _self_intersecting_faces(v: np.ndarray, f: np.ndarray) -> int:
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(v, np.float64), f))
+    ms.compute_selection_by_self_intersections_per_face()
+    return int(ms.current_mesh().selected_face_number())
+
+
+def test_sizes_names_and_topology(model_data: ModelData) -> None:
+    assert model_data.num_joints == 41 and list(model_data.joint_names) == list(JOINT_NAMES)
+    assert list(model_data.landmark_names) == list(LANDMARK_NAMES)
+    assert 12_000 <= model_data.num_vertices <= 16_000  # the paper: 13,815
+    assert 3_000 <= len(model_data.extras["base_vertices"]) <= 4_200  # the paper: 3,647
+    mesh = _mesh(model_data)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert len(mesh.split(only_watertight=False)) == 1 and mesh.euler_number == 2  # one closed sphere-like surface
+    assert _self_intersecting_faces(model_data.v_template, model_data.f) == 0
+    assert model_data.num_betas > 0 and np.all(np.diff(model_data.shape_std) <= 0)
+
+
+def test_stands_on_the_ground_facing_plus_x(model_data: ModelData) -> None:
+    v = model_data.v_template
+    assert abs(v[:, 2].min()) < 2e-3  # hooves on z = 0
+    lmk = dict(zip(LANDMARK_NAMES, np.einsum("lk,lkc->lc", model_data.landmark_bary, v[model_data.f[model_data.landmark_faces]])))
+    assert lmk["nose"][0] > lmk["withers"][0] > lmk["sacrum"][0] > lmk["pin_l"][0]
+    assert lmk["eye_l"][1] > 0 > lmk["eye_r"][1] and lmk["hip_l"][1] > 0 > lmk["hip_r"][1]
+    assert lmk["sacrum"][2] > lmk["withers"][2]  # pelvis higher than the withers at this age
+    assert lmk["poll"][2] > lmk["withers"][2] + 0.15  # head carried high on a long neck
+    assert lmk["ear_base_l"][2] < v[model_data.part_labels == PART_NAMES.index("ears"), 2].max() - 0.06  # ears point up
+    for side in "lr":  # teats hang between the hind legs, well above the ground
+        assert 0.15 < lmk[f"teat_{side}"][2] < 0.32
+        assert lmk[f"hock_{side}"][0] < lmk[f"teat_{side}"][0] < lmk[f"stifle_{side}"][0] + 0.05
+    # Left-right symmetric up to the remeshing's own discretisation.
+    mirrored = v * np.array([1.0, -1.0, 1.0])
+    _, d, _ = trimesh.proximity.closest_point(_mesh(model_data), mirrored[::7])
+    assert np.median(d) < 5e-4 and np.percentile(d, 99) < 0.003
+
+
+def test_mean_measurements_within_3_percent_of_the_paper(model_data: ModelData) -> None:
+    m = measure_model_mesh(model_data, model_data.v_template.astype(np.float64))
+    for key, target in PAPER_MEANS_MM.items():
+        assert getattr(m, key) == pytest.approx(target, rel=0.03), key
+    assert m.chest_girth_ellipse == pytest.approx(945, rel=0.03)
+
+
+def test_joints_inside_the_body(model_data: ModelData) -> None:
+    joints = model_data.J_regressor.astype(np.float64) @ model_data.v_template
+    np.testing.assert_allclose(joints, body_plan(GoatAnatomy()).joint_array(), atol=1e-4)
+    inside = _mesh(model_data).contains(joints)
+    # Every joint but the hoof joints (in the cleft between the two toes) lies inside the surface.
+    outside = [JOINT_NAMES[i] for i in np.flatnonzero(~inside)]
+    assert all("hoof" in n for n in outside), outside
+    np.testing.assert_allclose(model_data.J_regressor.sum(1), 1.0, atol=1e-5)
+    assert (model_data.J_regressor >= -1e-7).all()
+
+
+def test_weights_are_smooth_and_sparse(model_data: ModelData) -> None:
+    w = model_data.weights
+    np.testing.assert_allclose(w.sum(1), 1.0, atol=1e-5)
+    assert (w >= 0).all() and ((w > 0).sum(1) <= 12).all()
+    # Neighbouring vertices have close weights (no hard seams): the largest jump along an edge.
+    e = _mesh(model_data).edges_unique
+    jump = np.abs(w[e[:, 0]] - w[e[:, 1]]).max(1)
+    assert np.percentile(jump, 99.9) < 0.35
+    # Hooves follow the hoof joints, the head follows the head, the teats their teat joints.
+    lm = dict(zip(LANDMARK_NAMES, model_data.landmark_faces))
+    for lmk, joint in (("nose", "head"), ("teat_l", "teat_l"), ("fore_hoof_r", "fore_hoof_r"), ("sacrum", "pelvis"),
+                       ("hock_l", "hock_l"), ("carpus_r", "carpus_r")):  # fmt: skip
+        vid = model_data.f[lm[lmk]]
+        assert (w[vid].argmax(axis=1) == JOINT_INDEX[joint]).all(), lmk
+
+
+@pytest.mark.parametrize(
+    "bend",
+    [{"carpus_l": (0, 1, 0)}, {"hock_r": (0, -1, 0)}, {"stifle_l": (0, 1, 0)}, {"elbow_r": (0, -1, 0)},
+     {"neck_base": (0, 0.5, 0), "neck_mid": (0, 0.5, 0)}, {"neck_mid": (0, 0, 1)}, {"udder": (0, 1, 0)},
+     {"udder_half_l": (0, 1, 0)}],  # fmt: skip
+    ids=lambda b: "+".join(b),
+)
+def test_60_degree_bends_keep_the_surface_whole(model_data: ModelData, bend: dict) -> None:
+    gm = GoatModel(model_data, dtype=torch.float64)
+    pose = torch.zeros(1, 41, 3, dtype=torch.float64)
+    for joint, axis in bend.items():
+        pose[0, JOINT_INDEX[joint]] = torch.tensor(axis, dtype=torch.float64) * np.deg2rad(60)
+    v = gm(pose=pose).vertices[0].numpy()
+    rest, posed = _mesh(model_data), _mesh(model_data, v)
+    assert abs(posed.volume / rest.volume - 1) < 0.03
+    e = rest.edges_unique
+    ratio = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) / rest.edges_unique_length
+    assert ratio.max() < 3.0 and ratio.min() > 0.1  # the skin over a flexed stifle stretches most
+    # Linear blend skinning may fold a few triangles in the crease of a bend: at most 0.1 % of faces.
+    assert _self_intersecting_faces(v, model_data.f) <= len(model_data.f) // 1000
+
+
+def test_example_poses_are_clean(model_data: ModelData) -> None:
+    gm = GoatModel(model_data, dtype=torch.float64)
+    for name in POSE_NAMES:
+        v = gm(pose=torch.as_tensor(example_pose(name))[None]).vertices[0].numpy()
+        assert _self_intersecting_faces(v, model_data.f) <= len(model_data.f) // 1000, name
+
+
+def test_shape_space_makes_plausible_goats(model_data: ModelData) -> None:
+    gm = GoatModel(model_data, dtype=torch.float64)
+    heights = []
+    for k in range(min(4, gm.num_betas)):
+        for sign in (-2.0, 2.0):
+            betas = torch.zeros(1, gm.num_betas, dtype=torch.float64)
+            betas[0, k] = sign
+            v = gm.forward_shape(betas)[0].numpy()
+            mesh = _mesh(model_data, v)
+            assert mesh.volume > 0 and abs(v[:, 2].min()) < 0.03
+            heights.append(measure_model_mesh(model_data, v).body_height)
+    # Two standard deviations of the first components span several centimetres of withers height.
+    assert max(heights) - min(heights) > 30
+
+
+def test_anatomy_directions_mean_what_they_say(model_data: ModelData) -> None:
+    names = [str(n) for n in model_data.extras["anatomy_names"]]
+    dirs = model_data.extras["anatomy_dirs"].astype(np.float64)
+    base = measure_model_mesh(model_data, model_data.v_template.astype(np.float64))
+    def after(name: str):
+        return measure_model_mesh(model_data, model_data.v_template + dirs[:, :, names.index(name)])
+    assert after("size").body_height > base.body_height + 15
+    assert after("chest_width").chest_width > base.chest_width + 8
+    assert after("hip_width").hip_width > base.hip_width + 8
+    assert after("length").body_length > base.body_length + 15
+
+
+def test_loop_subdivision_matrix_matches_trimesh() -> None:
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    mesh.vertices += np.random.default_rng(1).normal(scale=0.02, size=mesh.vertices.shape)
+    S, faces = loop_subdivision_matrix(mesh.faces, len(mesh.vertices))
+    assert isinstance(S, sp.csr_matrix)
+    ours = trimesh.Trimesh(S @ mesh.vertices, faces, process=False)
+    ref_v, ref_f = trimesh.remesh.subdivide_loop(mesh.vertices, mesh.faces, iterations=1)
+    assert len(ours.vertices) == len(ref_v) and len(ours.faces) == len(ref_f)
+    # Same vertex positions (matched by nearest vertex; trimesh orders the new vertices differently).
+    d, _ = trimesh.proximity.ProximityQuery(trimesh.Trimesh(ref_v, ref_f)).vertex(ours.vertices)
+    assert d.max() < 1e-9 and ours.is_watertight and ours.is_winding_consistent
+    np.testing.assert_allclose(np.asarray(S.sum(1)).ravel(), 1.0)
+
+
+def test_shipped_model_regenerates_bit_for_bit(tmp_path) -> None:
+    """`goatlab template --out ...` with the default seed rebuilds the shipped file exactly."""
+    path = save_model(build_template(TemplateConfig()), tmp_path / "rebuilt.npz")
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == hashlib.sha256(DEFAULT_MODEL_PATH.read_bytes()).hexdigest()

@@ -76,10 +76,8 @@ def test_mean_measurements_within_3_percent_of_the_paper(model_data: ModelData) 
 def test_joints_inside_the_body(model_data: ModelData) -> None:
     joints = model_data.J_regressor.astype(np.float64) @ model_data.v_template
     np.testing.assert_allclose(joints, body_plan(GoatAnatomy()).joint_array(), atol=1e-4)
-    inside = _mesh(model_data).contains(joints)
-    # Every joint but the hoof joints (in the cleft between the two toes) lies inside the surface.
-    outside = [JOINT_NAMES[i] for i in np.flatnonzero(~inside)]
-    assert all("hoof" in n for n in outside), outside
+    depth = trimesh.proximity.signed_distance(_mesh(model_data), joints)  # positive inside
+    assert (depth > 0.005).all(), [JOINT_NAMES[i] for i in np.flatnonzero(depth <= 0.005)]
     np.testing.assert_allclose(model_data.J_regressor.sum(1), 1.0, atol=1e-5)
     assert (model_data.J_regressor >= -1e-7).all()
 

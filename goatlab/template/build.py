@@ -11,6 +11,7 @@ import logging
 
 import numpy as np
 import trimesh
+from threadpoolctl import threadpool_limits
 
 from goatlab.measure import keypoints_from_landmarks
 from goatlab.model.model_file import ModelData
@@ -78,7 +79,15 @@ def build_surface(plan: BodyPlan, cfg: TemplateConfig) -> tuple[trimesh.Trimesh,
 
 
 def build_template(cfg: TemplateConfig = TemplateConfig()) -> ModelData:
-    """Build the whole model: surface, rig, landmarks, measurement keypoints, shape space."""
+    """Build the whole model: surface, rig, landmarks, measurement keypoints, shape space.
+
+    Runs single-threaded (BLAS and OpenMP), so the result does not depend on the machine's cores.
+    """
+    with threadpool_limits(limits=1):
+        return _build(cfg)
+
+
+def _build(cfg: TemplateConfig) -> ModelData:
     plan = body_plan(GoatAnatomy())
     base, mesh, S = build_surface(plan, cfg)
     log.info("surface: base %d vertices, subdivided %d", len(base.vertices), len(mesh.vertices))

@@ -12,6 +12,7 @@ import pymeshlab
 import scipy.sparse as sp
 import trimesh
 from skimage.measure import marching_cubes
+from threadpoolctl import threadpool_limits
 
 from goatlab.template.primitives import Primitive, smooth_min
 
@@ -107,10 +108,15 @@ def mesh_field(primitives: list[Primitive], voxel: float) -> trimesh.Trimesh:
 
 
 def _remesh(mesh: trimesh.Trimesh, edge_length: float) -> trimesh.Trimesh:
-    """Adaptive isotropic remeshing (MeshLab) around ``edge_length`` metres: finer where curved."""
+    """Adaptive isotropic remeshing (MeshLab) around ``edge_length`` metres: finer where curved.
+
+    MeshLab's remeshing runs OpenMP threads whose scheduling changes the result; on one thread it is
+    deterministic, which the bit-for-bit rebuild of the shipped model needs.
+    """
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(mesh.vertices, mesh.faces))
-    ms.meshing_isotropic_explicit_remeshing(iterations=4, adaptive=True, targetlen=pymeshlab.PureValue(edge_length))
+    with threadpool_limits(limits=1, user_api="openmp"):
+        ms.meshing_isotropic_explicit_remeshing(iterations=4, adaptive=True, targetlen=pymeshlab.PureValue(edge_length))
     m = ms.current_mesh()
     out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=True)
     trimesh.repair.fix_normals(out)

@@ -99,7 +99,7 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
         "hock_l": (-0.33, 0.085, 0.225),
         "hind_fetlock_l": (-0.31, 0.08, 0.07),
         "hind_hoof_l": (-0.295, 0.08, 0.028),
-        "udder": (-0.215, 0.0, 0.40),
+        "udder": (-0.235, 0.0, 0.40),
     }
     # Neck and head follow the neck length and head size.
     nl, hs = an.neck_length, an.head_size
@@ -113,8 +113,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     J["ear_l"] = tuple(head + hs * np.array([0.0, 0.04, 0.045]))
     us = an.udder_size
     udder = np.array(J["udder"])
-    J["udder_half_l"] = tuple(udder + us * np.array([0.005, 0.036, -0.06]))
-    J["teat_l"] = tuple(udder + us * np.array([0.018, 0.046, -0.105]))  # the teat base
+    J["udder_half_l"] = tuple(udder + us * np.array([0.0, 0.027, -0.06]))
+    J["teat_l"] = tuple(udder + us * np.array([0.015, 0.034, -0.105]))  # the teat base
 
     joints: dict[str, np.ndarray] = {}
     for name, p in J.items():
@@ -238,8 +238,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
 
     # ---- udder: a fore-aft attachment, two halves, two teats ----
     usz = s(us)
-    prims.append(Ellipsoid(bone="udder", part="udder", blend=s(0.03), center=wj["udder"] + usz * np.array([0.0, 0.0, 0.005]), axes=I3, radii=usz * np.array([0.07, 0.055, 0.045])))
-    ellipsoid(wj["udder_half_l"], I3, usz * np.array([0.058, 0.045, 0.058]), "udder_half_l", "udder", s(0.03))
+    prims.append(Ellipsoid(bone="udder", part="udder", blend=s(0.03), center=wj["udder"] + usz * np.array([0.0, 0.0, 0.005]), axes=I3, radii=usz * np.array([0.07, 0.045, 0.045])))
+    ellipsoid(wj["udder_half_l"], I3, usz * np.array([0.058, 0.034, 0.058]), "udder_half_l", "udder", s(0.025))
     teat_top = wj["teat_l"] + usz * np.array([-0.006, -0.002, 0.025])
     limb(teat_top, wj["teat_l"] + usz * np.array([0.008, 0.003, -0.035]), usz * np.array([0.0125, 0.0125]), usz * np.array([0.0105, 0.0105]), "teat_l", "udder", s(0.012))
 

@@ -20,7 +20,7 @@ from goatlab.template.anatomy import ANATOMY_SD, GoatAnatomy, sample_herd
 from goatlab.template.body_plan import BodyPlan, body_plan
 from goatlab.template.rig import joint_regressor, part_labels, skinning_weights, surface_point
 from goatlab.template.shape_space import anatomy_directions, correspondence, pca_shape_space, shape_goat
-from goatlab.template.surface import loop_subdivision_matrix, mesh_field, project_to_surface, remesh_to
+from goatlab.template.surface import decimate, loop_subdivision_matrix, mesh_field, project_to_surface
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +72,7 @@ def build_surface(plan: BodyPlan, cfg: TemplateConfig) -> tuple[trimesh.Trimesh,
         (base mesh, subdivided mesh, sparse subdivision map (N_fine, N_base)).
     """
     fine = mesh_field(plan.primitives, cfg.voxel)
-    base = remesh_to(fine, cfg.base_vertices)
+    base = decimate(fine, cfg.base_vertices)
     S, faces = loop_subdivision_matrix(base.faces, len(base.vertices))
     verts = project_to_surface(plan.primitives, S @ base.vertices)
     return base, trimesh.Trimesh(verts, faces, process=False), S

@@ -52,17 +52,18 @@ def keep_largest(weights: np.ndarray, k: int = MAX_INFLUENCES) -> np.ndarray:
     return w / w.sum(axis=1, keepdims=True)
 
 
-# Blend length of the skinning weights across a joint (metres), and the shorter one for appendages
-# that are themselves shorter than that (teats), which would otherwise be washed out by their udder.
+# Blend length of the skinning weights across a joint (metres). Exceptions: teats are shorter than
+# the default blend and would be washed out by their udder; the udder's attachment is a wide soft
+# skin fold, so the udder blends into the belly over a longer distance.
 BLEND_LENGTH = 0.032
-SHORT_BLEND = {"teat_l": 0.01, "teat_r": 0.01}
+JOINT_BLEND = {"teat_l": 0.01, "teat_r": 0.01, "udder": 0.06}
 
 
 def skinning_weights(primitives: list[Primitive], vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Smooth skinning weights from the body plan.
 
     Each vertex's rigid bone assignment (its primitives' bones, by membership) is diffused over the
-    surface by an implicit heat step of :data:`BLEND_LENGTH` (:data:`SHORT_BLEND` for the bones
+    surface by an implicit heat step of :data:`BLEND_LENGTH` (:data:`JOINT_BLEND` for the bones
     named there), then the largest :data:`MAX_INFLUENCES` are kept.
 
     Args:
@@ -78,11 +79,11 @@ def skinning_weights(primitives: list[Primitive], vertices: np.ndarray, faces: n
     for q, prim in enumerate(primitives):
         for bone, bw in prim.bone_weights(vertices).items():
             w[:, JOINT_INDEX[bone]] += member[:, q] * bw
-    short = [JOINT_INDEX[n] for n in SHORT_BLEND]
-    rest = [j for j in range(NUM_JOINTS) if j not in short]
+    special = [JOINT_INDEX[n] for n in JOINT_BLEND]
+    rest = [j for j in range(NUM_JOINTS) if j not in special]
     w[:, rest] = _heat_operator(vertices, faces, BLEND_LENGTH)(w[:, rest])
-    for name, j in zip(SHORT_BLEND, short):
-        w[:, j] = _heat_operator(vertices, faces, SHORT_BLEND[name])(w[:, j])
+    for name, j in zip(JOINT_BLEND, special):
+        w[:, j] = _heat_operator(vertices, faces, JOINT_BLEND[name])(w[:, j])
     return keep_largest(np.maximum(w, 0.0))
 
 

@@ -107,31 +107,24 @@ def mesh_field(primitives: list[Primitive], voxel: float) -> trimesh.Trimesh:
     return mesh
 
 
-def _remesh(mesh: trimesh.Trimesh, edge_length: float) -> trimesh.Trimesh:
-    """Adaptive isotropic remeshing (MeshLab) around ``edge_length`` metres: finer where curved.
+def decimate(mesh: trimesh.Trimesh, target_vertices: int) -> trimesh.Trimesh:
+    """Quadric edge-collapse decimation (MeshLab) to ``target_vertices``, keeping the topology.
 
-    MeshLab's remeshing runs OpenMP threads whose scheduling changes the result; on one thread it is
-    deterministic, which the bit-for-bit rebuild of the shipped model needs.
+    Chosen over MeshLab's isotropic remeshing, whose result changed between two installs of the same
+    version (it depends on memory layout); edge collapse gives the same mesh everywhere, which the
+    bit-for-bit rebuild of the shipped model needs. It runs on one OpenMP thread for the same reason.
     """
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(mesh.vertices, mesh.faces))
     with threadpool_limits(limits=1, user_api="openmp"):
-        ms.meshing_isotropic_explicit_remeshing(iterations=4, adaptive=True, targetlen=pymeshlab.PureValue(edge_length))
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=2 * target_vertices - 4, qualitythr=0.6, preserveboundary=True, preservenormal=True,
+            preservetopology=True, optimalplacement=True, planarquadric=True, autoclean=True,
+        )  # fmt: skip
     m = ms.current_mesh()
     out = trimesh.Trimesh(m.vertex_matrix(), m.face_matrix(), process=True)
     trimesh.repair.fix_normals(out)
     return out
-
-
-def remesh_to(mesh: trimesh.Trimesh, target_vertices: int) -> trimesh.Trimesh:
-    """Remesh to about ``target_vertices`` well-shaped triangles (two passes to hit the count).
-
-    The first pass takes the edge length of equilateral triangles covering the area with that many
-    vertices (V ~ 2 A / (sqrt(3) L^2)); the second corrects it by the count the first one gave.
-    """
-    length = float(np.sqrt(2.0 * mesh.area / (np.sqrt(3.0) * target_vertices)))
-    first = _remesh(mesh, length)
-    return _remesh(mesh, length * float(np.sqrt(len(first.vertices) / target_vertices)))
 
 
 def loop_subdivision_matrix(faces: np.ndarray, num_vertices: int) -> tuple[sp.csr_matrix, np.ndarray]:

@@ -12,6 +12,14 @@ venv=.venv
 stamp="$venv/.goatlab-installed"
 want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  # open3d needs Debian's libusb-1.0-0 (the Azure Kinect SDK's USB layer).
+  if ! ldconfig -p 2>/dev/null | grep -q "libusb-1.0.so.0"; then
+    if [ "$(id -u)" = 0 ]; then
+      (apt-get update -qq && apt-get install -y -qq libusb-1.0-0) >/dev/null
+    else
+      echo "run.sh: please install Debian's libusb-1.0-0 (needed by open3d): sudo apt-get install libusb-1.0-0" >&2
+    fi
+  fi
   python3 -m venv "$venv"
   "$venv/bin/python" -m pip install --quiet --upgrade pip
   # torch is pinned in pyproject.toml (2.13.0, the CPU build); an unpinned torch pulls GBs of CUDA.

@@ -91,10 +91,45 @@ def cmd_template(args: argparse.Namespace) -> None:
 
 
 def cmd_pictures(args: argparse.Namespace) -> None:
-    from goatlab.pictures import template_pictures
+    from goatlab.pictures import frame_pictures, template_pictures
 
-    for p in template_pictures(_model_data(args.model), Path(args.out)):
+    paths = []
+    if not args.frame:
+        paths += template_pictures(_model_data(args.model), Path(args.out))
+    for frame in args.frame or ():
+        f = Path(frame)
+        if not (f / "cameras.json").is_file():
+            raise GoatlabInputError(f"{f}: not a synthetic frame folder (no cameras.json)")
+        paths += frame_pictures(f, Path(args.out) / f"{f.parent.name}_{f.name}")
+    for p in paths:
         print(p)
+
+
+def cmd_synth(args: argparse.Namespace) -> None:
+    from goatlab.synth.dataset import SynthConfig, write_dataset
+    from goatlab.synth.sequences import CATEGORIES
+
+    categories = tuple(args.categories or CATEGORIES)
+    unknown = [c for c in categories if c not in CATEGORIES]
+    if unknown:
+        raise GoatlabInputError(f"unknown pose category {unknown[0]!r}; known: {', '.join(CATEGORIES)}")
+    if not 1 <= args.views <= 8:
+        raise GoatlabInputError(f"--views must be 1-8 (the rig has eight cameras), got {args.views}")
+    if args.goats < 1 or args.frames < 1:
+        raise GoatlabInputError("--goats and --frames must be at least 1")
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise GoatlabInputError(f"{out}: output folder exists and is not empty (choose a new one)")
+    cfg = SynthConfig(goats=args.goats, seed=args.seed, frames=args.frames, views=args.views,
+                      categories=categories, fuse=not args.no_fusion)  # fmt: skip
+    index, timings = write_dataset(out, _model_data(args.model), cfg)
+    summary = {"out": str(out), "goats": len(index["goats"]), "frames": len(index["frames"]),
+               "mean_timings_s": {k: sum(t[k] for t in timings) / len(timings) for k in timings[0]}}  # fmt: skip
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"wrote {summary['frames']} frames of {summary['goats']} goats to {out} "
+              f"({', '.join(f'{k} {v:.2f}' for k, v in summary['mean_timings_s'].items())} per frame)")  # fmt: skip
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
@@ -126,14 +161,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_measure)
 
+    p = sub.add_parser("synth", help="synthetic goats captured by a simulated eight-camera Azure Kinect corridor")
+    p.add_argument("out", help="output folder (new or empty)")
+    p.add_argument("--goats", type=int, default=3, help="number of goats")
+    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same data")
+    p.add_argument("--frames", type=int, default=2, help="frames per pose category")
+    p.add_argument("--views", type=int, default=8, help="cameras (1-8; camera 0 looks down)")
+    p.add_argument("--categories", nargs="+", help="pose categories to make (default: all five)")
+    p.add_argument("--no-fusion", action="store_true", help="skip the fused scan (views and ground truth only)")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_synth)
+
     p = sub.add_parser("template", help="rebuild the rigged template model from code (bit-for-bit per seed)")
     p.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
     p.add_argument("--seed", type=int, default=0, help="seed of the herd behind the shape space")
     p.add_argument("--herd", type=int, default=120, help="does sampled for the shape space")
     p.set_defaults(func=cmd_template)
 
-    p = sub.add_parser("pictures", help="render the template (side, front, top, posed with skeleton) to PNGs")
+    p = sub.add_parser("pictures", help="render the template (side, front, top, posed with skeleton), or synthetic frames, to PNGs")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--frame", action="append", help="a synthetic frame folder to draw instead (views, depth, scan beside truth)")
     p.add_argument("--out", default="docs/img", help="folder for the PNGs")
     p.set_defaults(func=cmd_pictures)
 

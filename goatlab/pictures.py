@@ -86,3 +86,47 @@ def measurement_picture(model: ModelData, path: Path, vertices: np.ndarray | Non
                  labels=labels, label_points=label_pts)  # fmt: skip
     return render(v, model.f, path, view="three_quarter", overlays=[ov], opacity=0.55, title="goatlab: body measurements (mm)")
 
+
+
+def _depth_colormap(depth_mm: np.ndarray, near: float = 500.0, far: float = 3500.0) -> np.ndarray:
+    """(H, W, 3) uint8 RGB picture of a depth image (turbo colormap, black where invalid)."""
+    import cv2
+
+    scaled = np.clip((depth_mm.astype(np.float64) - near) / (far - near), 0, 1)
+    rgb = cv2.cvtColor(cv2.applyColorMap((255 * (1 - scaled)).astype(np.uint8), cv2.COLORMAP_TURBO), cv2.COLOR_BGR2RGB)
+    rgb[depth_mm == 0] = 0
+    return rgb
+
+
+def frame_pictures(frame_dir: Path, out_dir: Path) -> list[Path]:
+    """Pictures of one synthetic frame: every view's colour, depth and mask outline in a grid, and the
+    fused scan beside the ground-truth surface. Returns the PNG paths."""
+    import cv2
+
+    from goatlab.capture import read_cameras, read_frame
+    from goatlab.io.meshes import load_mesh
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tiles = []
+    for cam in read_cameras(frame_dir / "cameras.json"):
+        view = read_frame(frame_dir / "views" / cam.name)
+        color = view.color.copy()
+        if view.mask is not None:
+            edge = cv2.morphologyEx(view.mask.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
+            color[edge] = (255, 40, 40)
+        pair = np.concatenate([color, _depth_colormap(view.depth)], axis=0)
+        cv2.putText(pair, cam.name, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 0), 2)
+        tiles.append(pair)
+    rows = [np.concatenate(tiles[i : i + 4], axis=1) for i in range(0, len(tiles), 4)]
+    width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
+    views_png = out_dir / "views.png"
+    grid = np.concatenate(rows, axis=0)
+    cv2.imwrite(str(views_png), cv2.cvtColor(cv2.resize(grid, (grid.shape[1] // 2, grid.shape[0] // 2)), cv2.COLOR_RGB2BGR))
+    scan = load_mesh(frame_dir / "scan.ply", units="m")
+    gt = load_mesh(frame_dir / "gt/mesh.ply", units="m")
+    paths = [views_png]
+    for name, mesh in (("scan", scan), ("ground_truth", gt)):
+        paths.append(render(mesh.vertices, mesh.faces, out_dir / f"{name}.png", view="three_quarter",
+                            title=f"{frame_dir.parent.name}/{frame_dir.name}: {name.replace('_', ' ')}"))  # fmt: skip
+    return paths

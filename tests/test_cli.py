@@ -97,3 +97,18 @@ def test_measure_never_overwrites_its_input(capsys, tmp_path, model_data: ModelD
     before = (tmp_path / "rest.ply").read_bytes()
     code, _, err = _run(capsys, "measure", str(tmp_path / "rest.ply"), "--out", str(tmp_path / "rest.ply"))
     assert code == 2 and "overwrite" in err and (tmp_path / "rest.ply").read_bytes() == before
+
+
+def test_synth_command(capsys, tmp_path) -> None:
+    code, out, _ = _run(capsys, "synth", str(tmp_path / "s"), "--goats", "1", "--frames", "1", "--views", "1",
+                        "--categories", "standing", "--no-fusion", "--json")  # fmt: skip
+    summary = json.loads(out)
+    assert code == 0 and summary["frames"] == 1
+    assert (tmp_path / "s" / "goat_000" / "standing_00" / "views" / "top" / "depth.png").is_file()
+    for argv, message in (
+        (["synth", str(tmp_path / "s")], "not empty"),
+        (["synth", str(tmp_path / "t"), "--views", "9"], "--views"),
+        (["synth", str(tmp_path / "t"), "--categories", "grazing"], "unknown pose category"),
+    ):
+        code, out, err = _run(capsys, *argv)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err

@@ -1,0 +1,16 @@
+"""Evaluation: surface distances, scan completeness and measurement errors (see :mod:`goatlab.eval.metrics`)."""
+
+from goatlab.eval.metrics import (
+    accuracy_stats,
+    chamfer,
+    completeness,
+    measurement_errors,
+    mesh_to_scan,
+    nearest_distances,
+    scan_to_mesh,
+)
+
+__all__ = [
+    "accuracy_stats", "chamfer", "completeness", "measurement_errors", "mesh_to_scan", "nearest_distances",
+    "scan_to_mesh",
+]  # fmt: skip

@@ -1,0 +1,157 @@
+"""Write a synthetic capture dataset (the layout of ``shared/spec/interfaces.md``).
+
+``OUT/<goat_id>/<frame_id>/``: ``views/<camera>/`` RGBD frames, ``cameras.json``, ``scan.ply`` (TSDF
+fusion of the noisy, masked views, radius-filtered), ``scan.landmarks.json`` (ground-truth landmarks
+on the scan, occluded where the scan has no surface), and ``gt/`` (``mesh.ply`` posed surface,
+``rest.ply``, ``landmarks.json`` on the posed surface, ``measurements.json`` by ``goatlab measure``
+on the rest mesh, ``params.json``). ``OUT/index.json`` lists goats, frames, categories and splits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from goatlab.capture import Camera, Raycaster, corridor_cameras, corridor_scene, goat_mask, simulate_depth, write_cameras, write_frame
+from goatlab.capture.fusion import fuse_depth_views
+from goatlab.io.atomic import atomic_write_text
+from goatlab.io.landmarks import Landmark, LandmarkSet, write_landmarks
+from goatlab.io.meshes import save_mesh
+from goatlab.measure.goat import measure_model_mesh
+from goatlab.model.model_file import ModelData
+from goatlab.synth.herd import SyntheticGoat, rest_mesh, sample_herd, template_correspondence
+from goatlab.synth.sequences import CATEGORIES, PosedFrame, pose_goat, sequence
+
+log = logging.getLogger(__name__)
+
+INDEX_FORMAT = "goatlab.synth-index/1"
+PARAMS_FORMAT = "goatlab.synth-params/1"
+# A landmark is visible on the scan when the scan has surface within this distance of it (metres).
+LANDMARK_ON_SCAN = 0.015
+
+
+@dataclasses.dataclass(frozen=True)
+class SynthConfig:
+    """What to make: goats, frames per pose category, cameras, and which parts to write."""
+
+    goats: int = 3
+    seed: int = 0
+    frames: int = 2
+    views: int = 8
+    categories: tuple[str, ...] = CATEGORIES
+    fuse: bool = True
+    test_fraction: float = 0.34  # share of goats held out (test, out of shape)
+
+
+def _json(path: Path, data: object) -> None:
+    atomic_write_text(path, json.dumps(data, indent=1) + "\n", keep_previous=False)
+
+
+def _landmarks_on(model: ModelData, vertices: np.ndarray) -> np.ndarray:
+    """(32, 3) the model's landmarks on a mesh (N, 3) of its topology."""
+    tri = vertices[model.f[model.landmark_faces]]
+    return np.einsum("lk,lkc->lc", model.landmark_bary.astype(np.float64), tri)
+
+
+def scan_landmarks(names: Sequence[str], truth: np.ndarray, scan: trimesh.Trimesh) -> LandmarkSet:
+    """Ground-truth landmarks (L, 3) moved onto the scan surface; occluded where the scan misses them."""
+    closest, dist, _ = trimesh.proximity.closest_point(scan, truth)
+    lms = [Landmark(str(n), "placed", c) if d <= LANDMARK_ON_SCAN else Landmark(str(n), "occluded", None)
+           for n, c, d in zip(names, closest, dist)]  # fmt: skip
+    return LandmarkSet(lms, "m", "scan.ply")
+
+
+def _splits(goats: Sequence[SyntheticGoat], cfg: SynthConfig, rng: np.random.Generator) -> dict[str, str]:
+    n_test = int(round(cfg.test_fraction * len(goats))) if len(goats) > 1 else 0
+    test = set(rng.choice([g.goat_id for g in goats], size=n_test, replace=False).tolist()) if n_test else set()
+    return {g.goat_id: "test" if g.goat_id in test else "train" for g in goats}
+
+
+def write_frame_dir(
+    out: Path, model: ModelData, goat: SyntheticGoat, rest: np.ndarray, frame: PosedFrame, category: str,
+    index: int, cams: Sequence[Camera], cfg: SynthConfig, rng: np.random.Generator,
+) -> dict[str, float]:
+    """Write one frame folder; returns its timings (s)."""
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    verts, joints = pose_goat(model, rest, frame)
+    goat_mesh = trimesh.Trimesh(verts, model.f, process=False)
+    scene = corridor_scene(goat_mesh)
+    caster = Raycaster(scene)
+    depth_views, masks = [], []
+    for cam in cams:
+        view = caster.render(cam)
+        depth = simulate_depth(view, rng)
+        mask = goat_mask(view)
+        write_frame(out / "views" / cam.name, depth, view.color, cam.intrinsics, mask)
+        depth_views.append((depth, view.color, cam.intrinsics, cam.camera_to_world))
+        masks.append(mask)
+    write_cameras(out / "cameras.json", cams, keep_previous=False)
+    timings["render_s"] = time.perf_counter() - t0
+    gt = out / "gt"
+    save_mesh(gt / "mesh.ply", verts, model.f, keep_previous=False)
+    save_mesh(gt / "rest.ply", rest, model.f, keep_previous=False)
+    truth = _landmarks_on(model, verts)
+    names = [str(n) for n in model.landmark_names]
+    write_landmarks(gt / "landmarks.json", LandmarkSet([Landmark(n, "placed", p) for n, p in zip(names, truth)], "m", "gt/mesh.ply"), keep_previous=False)
+    _json(gt / "measurements.json", measure_model_mesh(model, rest).to_json_dict())
+    _json(gt / "params.json", {
+        "format": PARAMS_FORMAT, "goat_id": goat.goat_id, "age_months": goat.age_months,
+        "anatomy": dataclasses.asdict(goat.anatomy), "category": category, "frame": index,
+        "pose": frame.pose.tolist(), "translation": frame.transl.tolist(), "joints": joints.tolist(),
+        "detail": {"asymmetry": goat.detail.asymmetry, "coat_m": goat.detail.coat, "udder_scale": goat.detail.udder_scale.tolist(),
+                   "udder_tilt": goat.detail.udder_tilt, "bulges": goat.detail.bulges.tolist()},
+    })  # fmt: skip
+    if cfg.fuse:
+        t1 = time.perf_counter()
+        scan = fuse_depth_views(depth_views, masks=masks)
+        timings["fusion_s"] = time.perf_counter() - t1
+        save_mesh(out / "scan.ply", scan.vertices, scan.faces, keep_previous=False)
+        write_landmarks(out / "scan.landmarks.json", scan_landmarks(names, truth, scan), keep_previous=False)
+    return timings
+
+
+def write_dataset(
+    out: str | os.PathLike, model: ModelData, cfg: SynthConfig = SynthConfig()
+) -> tuple[dict, list[dict[str, float]]]:
+    """Make the whole dataset under ``out``.
+
+    Returns:
+        The index (also written as ``index.json``) and the timings of each frame (seconds).
+    """
+    root = Path(out)
+    seeds = np.random.SeedSequence(cfg.seed).spawn(3)
+    herd_rng, split_rng = np.random.default_rng(seeds[0]), np.random.default_rng(seeds[1])
+    goats = sample_herd(cfg.goats, herd_rng, model)
+    split = _splits(goats, cfg, split_rng)
+    corr = template_correspondence(model)
+    frames, timings = [], []
+    for goat, goat_seed in zip(goats, seeds[2].spawn(len(goats))):
+        rng = np.random.default_rng(goat_seed)
+        rest = rest_mesh(goat, model, corr)
+        cams = corridor_cameras(cfg.views, rng)  # the rig as mounted for this goat's session
+        for category in cfg.categories:
+            for i, frame in enumerate(sequence(category, cfg.frames, rng)):
+                frame_id = f"{category}_{i:02d}"
+                rel = f"{goat.goat_id}/{frame_id}"
+                log.info("%s", rel)
+                timings.append(write_frame_dir(root / rel, model, goat, rest, frame, category, i, cams, cfg, rng))
+                frames.append({"goat": goat.goat_id, "frame": frame_id, "category": category, "index": i, "path": rel})
+    index = {
+        "format": INDEX_FORMAT,
+        "seed": cfg.seed,
+        "config": {**dataclasses.asdict(cfg), "categories": list(cfg.categories)},
+        "goats": [{"id": g.goat_id, "age_months": round(g.age_months, 2), "split": split[g.goat_id],
+                   "shape_split": "in_shape" if split[g.goat_id] == "train" else "out_of_shape"} for g in goats],  # fmt: skip
+        "frames": frames,
+    }
+    _json(root / "index.json", index)
+    return index, timings

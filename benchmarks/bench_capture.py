@@ -9,10 +9,9 @@ Azure Kinect's (shared/spec/sensor_stats.md), measured the same way. Run:
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -26,18 +25,12 @@ from goatlab.capture.validation import (
 )  # fmt: skip
 from goatlab.model import GoatModel
 
-
-def _median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine_line, median_time  # noqa: E402
 
 
 def main(repeats: int = 3, seed: int = 0) -> None:
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print(machine_line())
     gm = GoatModel.load()
     goat = trimesh.Trimesh(gm().vertices[0].detach().numpy().astype(np.float64), gm.faces.numpy(), process=False)
     scene = corridor_scene(goat)
@@ -53,9 +46,9 @@ def main(repeats: int = 3, seed: int = 0) -> None:
     render_s, sensor_s = [], []
     alone = Raycaster(Scene([scene.objects[0]]))  # the goat without the corridor
     for cam, view in zip(cameras, views):
-        render_s.append(_median_time(lambda c=cam: raycaster.render(c), repeats))
-        sensor_s.append(_median_time(lambda v=view: simulate_depth(v, rng), repeats))
-        depth = simulate_depth(view, rng)
+        render_s.append(median_time(lambda c=cam: raycaster.render(c), repeats)[0])
+        seconds, depth = median_time(lambda v=view: simulate_depth(v, rng), repeats)
+        sensor_s.append(seconds)
         goat_px = goat_mask(view)
         solo = alone.render(cam).object_id == GOAT_ID
         hidden = (solo & (view.object_id == FENCE_ID)).sum() / solo.sum()

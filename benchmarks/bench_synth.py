@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import sys
 import tempfile
 from pathlib import Path
 
@@ -19,6 +19,9 @@ from goatlab.io.meshes import load_mesh
 from goatlab.model import DEFAULT_MODEL_PATH, load_model
 from goatlab.synth.dataset import SynthConfig, write_dataset
 
+sys.path.insert(0, str(Path(__file__).parent))
+from common import machine_line  # noqa: E402
+
 
 def main(goats: int = 2, frames: int = 1, seed: int = 1) -> None:
     model = load_model(DEFAULT_MODEL_PATH)
@@ -27,7 +30,7 @@ def main(goats: int = 2, frames: int = 1, seed: int = 1) -> None:
         index, timings = write_dataset(tmp, model, cfg)
         stats = [accuracy_stats(load_mesh(Path(tmp) / f["path"] / "scan.ply", units="m"),
                                 load_mesh(Path(tmp) / f["path"] / "gt/mesh.ply", units="m")) for f in index["frames"]]  # fmt: skip
-    print(f"machine: {platform.machine()}, {platform.processor() or 'cpu'}; {len(timings)} frames of {goats} goats, 8 views each")
+    print(f"{machine_line()}; {len(timings)} frames of {goats} goats, 8 views each")
     for key in ("render_s", "fusion_s"):
         vals = np.array([t[key] for t in timings])
         print(f"{key[:-2]:>7}: {vals.mean():.2f} s per frame (min {vals.min():.2f}, max {vals.max():.2f})")

@@ -6,23 +6,18 @@ import numpy as np
 import pytest
 import trimesh
 
+from goatlab.capture import Camera, Intrinsics, Raycaster, Scene, SceneObject
 from goatlab.capture.fusion import depth_to_points, fuse_depth_views, fuse_to_points
-from goatlab.eval.metrics import (
-    accuracy_stats,
-    chamfer,
-    completeness,
-    measurement_errors,
-    mesh_to_scan,
-    nearest_distances,
-    scan_to_mesh,
-)
+from goatlab.eval import metrics
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 
 CENTRE = np.array([0.0, 0.0, 0.5])
 RADIUS = 0.25
 # A small depth camera (half the Azure Kinect's NFOV resolution and focal length): fast to ray-cast.
-INTRINSICS = (252.0, 252.0, 159.5, 143.5, 320, 288)
+INTRINSICS = Intrinsics(width=320, height=288, fx=252.0, fy=252.0, cx=159.5, cy=143.5)
+SPHERE_ID, POST_ID = 1, 2  # object ids of the sphere and the fence post in renders
+GREY = (0.5, 0.5, 0.5)
 
 
 def _sphere_points(n: int, radius: float, seed: int = 0) -> np.ndarray:
@@ -30,41 +25,23 @@ def _sphere_points(n: int, radius: float, seed: int = 0) -> np.ndarray:
     return radius * d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def _look_at(eye: np.ndarray, target: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> np.ndarray:
-    """OpenCV camera_to_world (4, 4) at ``eye`` looking at ``target`` (x right, y down, z forward)."""
-    z = (target - eye) / np.linalg.norm(target - eye)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    pose = np.eye(4)
-    pose[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
-    pose[:3, 3] = eye
-    return pose
-
-
-def _ring_cameras(n: int = 8, distance: float = 1.5) -> list[np.ndarray]:
+def _ring_cameras(n: int = 8, distance: float = 1.5) -> list[Camera]:
     """``n - 1`` cameras around the centre at alternating heights, and one looking down."""
-    poses = []
+    cameras = []
     for i in range(n - 1):
         a, el = 2 * np.pi * i / (n - 1), (0.6 if i % 2 else -0.4)
         eye = CENTRE + distance * np.array([np.cos(a) * np.cos(el), np.sin(a) * np.cos(el), np.sin(el)])
-        poses.append(_look_at(eye, CENTRE))
-    poses.append(_look_at(CENTRE + [0.0, 0.0, distance], CENTRE, up=(1.0, 0.0, 0.0)))
-    return poses
+        cameras.append(Camera.look_at(f"ring{i}", eye, CENTRE, intrinsics=INTRINSICS))
+    above = CENTRE + [0.0, 0.0, distance]
+    cameras.append(Camera.look_at("top", above, CENTRE, up=(1.0, 0.0, 0.0), intrinsics=INTRINSICS))
+    return cameras
 
 
-def _render(mesh: trimesh.Trimesh, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ray-cast depth (H, W) uint16 mm and the hit face per pixel (-1 = none)."""
-    fx, fy, cx, cy, w, h = INTRINSICS
-    u, v = np.meshgrid(np.arange(w), np.arange(h))
-    rays = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones((h, w))], axis=-1).reshape(-1, 3) @ pose[:3, :3].T
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    origins = np.broadcast_to(pose[:3, 3], rays.shape)
-    hits, ray_ids, faces = mesh.ray.intersects_location(origins, rays, multiple_hits=False)
-    depth = np.zeros(h * w, np.uint16)
-    depth[ray_ids] = np.round(1000.0 * (hits - pose[:3, 3]) @ pose[:3, 2]).astype(np.uint16)
-    face = np.full(h * w, -1)
-    face[ray_ids] = faces
-    return depth.reshape(h, w), face.reshape(h, w)
+def _view(raycaster: Raycaster, camera: Camera) -> tuple[tuple, np.ndarray]:
+    """A fusion view ``(depth mm uint16, None, intrinsics, camera_to_world)`` and the object id per pixel."""
+    render = raycaster.render(camera)
+    depth = np.round(1000.0 * np.where(render.hit, render.depth, 0.0)).astype(np.uint16)
+    return (depth, None, camera.intrinsics, camera.camera_to_world), render.object_id
 
 
 @pytest.fixture(scope="module")
@@ -81,12 +58,13 @@ def post() -> trimesh.Trimesh:
 @pytest.fixture(scope="module")
 def scene_views(sphere, post) -> tuple[list, list]:
     """Views of sphere + post, and the sphere's masks."""
-    scene = trimesh.util.concatenate([sphere, post])
+    objects = [SceneObject("sphere", sphere, SPHERE_ID, GREY), SceneObject("post", post, POST_ID, GREY)]
+    raycaster = Raycaster(Scene(objects))
     views, masks = [], []
-    for pose in _ring_cameras():
-        depth, face = _render(scene, pose)
-        views.append((depth, None, INTRINSICS, pose))
-        masks.append((face >= 0) & (face < len(sphere.faces)))
+    for camera in _ring_cameras():
+        view, object_id = _view(raycaster, camera)
+        views.append(view)
+        masks.append(object_id == SPHERE_ID)
     return views, masks
 
 
@@ -95,38 +73,38 @@ def scene_views(sphere, post) -> tuple[list, list]:
 
 def test_scan_to_mesh_is_the_radial_gap(sphere):
     points = CENTRE + _sphere_points(5000, RADIUS - 0.01)
-    assert scan_to_mesh(points, sphere) == pytest.approx(10.0, abs=0.1)  # faceting: < 0.1 mm
+    assert metrics.scan_to_mesh(points, sphere) == pytest.approx(10.0, abs=0.1)  # faceting: < 0.1 mm
     outer = trimesh.creation.icosphere(subdivisions=5, radius=RADIUS + 0.02).apply_translation(CENTRE)
-    assert scan_to_mesh(sphere, outer) == pytest.approx(20.0, abs=0.1)
+    assert metrics.scan_to_mesh(sphere, outer) == pytest.approx(20.0, abs=0.1)
 
 
 def test_nearest_distances_to_points_and_mesh(sphere):
     points = CENTRE + _sphere_points(1000, RADIUS + 0.005, seed=1)
-    to_mesh = nearest_distances(points, sphere)
+    to_mesh = metrics.nearest_distances(points, sphere)
     assert to_mesh.shape == (1000,)
     assert np.allclose(to_mesh, 0.005, atol=1e-4)
-    to_points = nearest_distances(points, CENTRE + _sphere_points(200_000, RADIUS, seed=2))
+    to_points = metrics.nearest_distances(points, CENTRE + _sphere_points(200_000, RADIUS, seed=2))
     assert np.all(to_points >= 0.005 - 1e-9) and np.median(to_points) == pytest.approx(0.005, abs=1e-3)
     far = CENTRE + np.array([[0.0, 0.0, 10.0]])  # far from the origin: float32 rounding stays small
-    assert nearest_distances(far, sphere)[0] == pytest.approx(10.0 - RADIUS, abs=1e-5)
+    assert metrics.nearest_distances(far, sphere)[0] == pytest.approx(10.0 - RADIUS, abs=1e-5)
 
 
 def test_mesh_to_scan_and_chamfer_symmetry(sphere):
     box = trimesh.creation.box((0.4, 0.3, 0.6)).apply_translation(CENTRE)
     shifted = sphere.vertices + [0.003, 0.0, 0.0]
-    assert mesh_to_scan(shifted, sphere.vertices) == pytest.approx(3.0, abs=0.2)
-    assert chamfer(sphere, box) == pytest.approx(chamfer(box, sphere), rel=1e-6)
+    assert metrics.mesh_to_scan(shifted, sphere.vertices) == pytest.approx(3.0, abs=0.2)
+    assert metrics.chamfer(sphere, box) == pytest.approx(metrics.chamfer(box, sphere), rel=1e-6)
     pa, pb = sphere.vertices, box.sample(5000, seed=0)
-    assert chamfer(pa, pb) == pytest.approx(chamfer(pb, pa), rel=1e-9)
-    assert chamfer(sphere, sphere) == pytest.approx(0.0, abs=1e-3)
+    assert metrics.chamfer(pa, pb) == pytest.approx(metrics.chamfer(pb, pa), rel=1e-9)
+    assert metrics.chamfer(sphere, sphere) == pytest.approx(0.0, abs=1e-3)
 
 
 def test_completeness_of_a_half_covered_sphere(sphere):
     top = sphere.sample(100_000, seed=3)
     top = top[top[:, 2] > CENTRE[2]]
-    assert completeness(sphere, top, threshold_m=0.005) == pytest.approx(0.5, abs=0.02)
-    assert completeness(sphere, sphere) == 1.0
-    stats = accuracy_stats(top, sphere)
+    assert metrics.completeness(sphere, top, threshold_m=0.005) == pytest.approx(0.5, abs=0.02)
+    assert metrics.completeness(sphere, sphere) == 1.0
+    stats = metrics.accuracy_stats(top, sphere)
     assert stats["mean_mm"] < 0.1 and stats["p95_mm"] < 0.1
     assert stats["completeness"] == pytest.approx(0.5, abs=0.02)
 
@@ -135,7 +113,7 @@ def test_measurement_errors_by_hand():
     truth = {"format": "goatlab.measurements/1", "units": "mm", **{k: 500.0 for k in MEASUREMENT_KEYS}}
     truth["chest_girth"] = 1000.0
     pred = dict(truth, body_length=510.0, chest_girth=970.0)  # 10 mm (2 %), 30 mm (3 %)
-    err = measurement_errors(pred, truth)
+    err = metrics.measurement_errors(pred, truth)
     assert err["body_length"] == {"mae_mm": pytest.approx(10.0), "mape_pct": pytest.approx(2.0)}
     assert err["chest_girth"] == {"mae_mm": pytest.approx(30.0), "mape_pct": pytest.approx(3.0)}
     assert err["hip_width"]["mae_mm"] == 0.0
@@ -145,19 +123,21 @@ def test_measurement_errors_by_hand():
 def test_measurement_errors_over_goats():
     truth = {k: [400.0, 800.0] for k in MEASUREMENT_KEYS}
     pred = {k: [404.0, 792.0] for k in MEASUREMENT_KEYS}  # 4 mm (1 %), 8 mm (1 %)
-    err = measurement_errors(pred, truth)
+    err = metrics.measurement_errors(pred, truth)
     assert err["mean"] == {"mae_mm": pytest.approx(6.0), "mape_pct": pytest.approx(1.0)}
 
 
 def test_metric_input_errors(sphere):
     with pytest.raises(GoatlabInputError, match="chest_girth"):
-        measurement_errors({k: 1.0 for k in MEASUREMENT_KEYS[:-1]}, {k: 1.0 for k in MEASUREMENT_KEYS})
+        metrics.measurement_errors({k: 1.0 for k in MEASUREMENT_KEYS[:-1]}, {k: 1.0 for k in MEASUREMENT_KEYS})
     with pytest.raises(GoatlabInputError, match="mm"):
-        measurement_errors({"units": "m", **{k: 1.0 for k in MEASUREMENT_KEYS}}, {k: 1.0 for k in MEASUREMENT_KEYS})
+        metrics.measurement_errors(
+            {"units": "m", **{k: 1.0 for k in MEASUREMENT_KEYS}}, {k: 1.0 for k in MEASUREMENT_KEYS}
+        )
     with pytest.raises(GoatlabInputError, match="no points"):
-        nearest_distances(sphere.vertices, np.zeros((0, 3)))
+        metrics.nearest_distances(sphere.vertices, np.zeros((0, 3)))
     with pytest.raises(GoatlabInputError, match=r"\(N, 3\)"):
-        scan_to_mesh(np.zeros((5, 2)), sphere)
+        metrics.scan_to_mesh(np.zeros((5, 2)), sphere)
 
 
 # --- fusion --------------------------------------------------------------------------------------
@@ -166,7 +146,7 @@ def test_metric_input_errors(sphere):
 def test_fused_sphere_is_accurate_and_complete(sphere, scene_views):
     views, masks = scene_views
     fused = fuse_depth_views(views, masks=masks)
-    stats = accuracy_stats(fused, sphere, threshold_m=0.005)
+    stats = metrics.accuracy_stats(fused, sphere, threshold_m=0.005)
     assert stats["mean_mm"] < 3.0 and stats["p95_mm"] < 6.0
     assert stats["completeness"] > 0.9
     outward = np.einsum("ij,ij->i", fused.face_normals, fused.triangles_center - CENTRE) > 0
@@ -176,10 +156,10 @@ def test_fused_sphere_is_accurate_and_complete(sphere, scene_views):
 def test_masks_exclude_the_second_object(sphere, post, scene_views):
     views, masks = scene_views
     unmasked = fuse_depth_views(views)
-    assert (nearest_distances(unmasked, post) < 0.01).sum() > 1000  # the post is in view
+    assert (metrics.nearest_distances(unmasked, post) < 0.01).sum() > 1000  # the post is in view
     masked = fuse_depth_views(views, masks=masks)
-    assert nearest_distances(masked, post).min() > 0.05
-    assert nearest_distances(masked, sphere).max() < 0.02
+    assert metrics.nearest_distances(masked, post).min() > 0.05
+    assert metrics.nearest_distances(masked, sphere).max() < 0.02
 
 
 def _with_flying_pixels(views: list, masks: list, n: int = 50, seed: int = 0) -> list:
@@ -197,18 +177,18 @@ def _with_flying_pixels(views: list, masks: list, n: int = 50, seed: int = 0) ->
 def test_floating_noise_is_removed(sphere, scene_views):
     noisy = _with_flying_pixels(*scene_views)
     cloud = fuse_to_points(noisy)
-    d = nearest_distances(cloud, sphere)
+    d = metrics.nearest_distances(cloud, sphere)
     assert d.max() < 0.005 and d.mean() < 0.002
     noisy[0][0][10:14, 10:14] = 900  # and a 4x4-pixel blob floating 0.9 m in front of camera 0
-    assert nearest_distances(fuse_depth_views(noisy), sphere).max() < 0.02
+    assert metrics.nearest_distances(fuse_depth_views(noisy), sphere).max() < 0.02
 
 
 def test_fused_colour_and_back_projection(sphere):
-    pose = _ring_cameras()[0]
-    depth, _ = _render(sphere, pose)
+    sphere_only = Raycaster(Scene([SceneObject("sphere", sphere, SPHERE_ID, GREY)]))
+    (depth, _, _, pose), _ = _view(sphere_only, _ring_cameras()[0])
     points = depth_to_points(depth, INTRINSICS, pose)
     assert len(points) == np.count_nonzero(depth)
-    assert nearest_distances(points, sphere).max() < 0.001  # mm rounding of depth
+    assert metrics.nearest_distances(points, sphere).max() < 0.001  # mm rounding of depth
     color = np.zeros((*depth.shape, 3), np.uint8)
     color[...] = (200, 100, 50)
     fused = fuse_depth_views([(depth, color, INTRINSICS, pose)])

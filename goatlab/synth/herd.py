@@ -59,7 +59,7 @@ def sample_detail(rng: np.random.Generator, template: np.ndarray, labels: np.nda
         bulges=np.column_stack([centres, radius, amplitude]),
         asymmetry=float(rng.normal(0.0, 0.02)),
         coat=float(rng.uniform(0.0003, 0.0008)),
-        udder_scale=rng.normal(1.0, 0.08, size=3).clip(0.85, 1.2),
+        udder_scale=rng.normal(1.0, 0.08, size=3).clip(0.85, 1.2) * np.array([1.0, 0.95, 1.0]),  # not wider: thighs
         udder_tilt=float(rng.normal(0.0, 0.1)),
         seed=int(rng.integers(0, 2**31 - 1)),
     )

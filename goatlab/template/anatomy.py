@@ -68,8 +68,8 @@ def anatomy_for_age(age_months: float, rng: np.random.Generator) -> GoatAnatomy:
     growth = 1.0 + GROWTH_PER_MONTH * (age_months - 12.0)
     values = {k: 1.0 + ANATOMY_SD[k] * z[k] for k in ANATOMY_SD}
     values["size"] = growth * values["size"]
-    # Older does have had more chance to freshen: udder size grows with age as well.
-    values["udder_size"] = max(0.4, values["udder_size"] * (1.0 + 0.03 * (age_months - 12.0)))
+    # Body condition and udder size vary independently of age (and of each other).
+    values["udder_size"] = max(0.4, values["udder_size"])
     values["rump_rise"] = max(0.0, values["rump_rise"])
     return GoatAnatomy(**values)
 

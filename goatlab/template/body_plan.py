@@ -112,9 +112,12 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     J["jaw"] = tuple(head + hs * np.array([0.045, 0.0, -0.055]))
     J["ear_l"] = tuple(head + hs * np.array([0.0, 0.04, 0.045]))
     us = an.udder_size
+    # The udder grows mostly in depth: between the thighs and gaskins there is little room to grow
+    # in width (factor 1) or length (square root).
+    u3 = np.array([us**0.5, 1.0, us])
     udder = np.array(J["udder"])
-    J["udder_half_l"] = tuple(udder + us * np.array([0.0, 0.027, -0.06]))
-    J["teat_l"] = tuple(udder + us * np.array([0.015, 0.034, -0.105]))  # the teat base
+    J["udder_half_l"] = tuple(udder + u3 * np.array([0.0, 0.027, -0.06]))
+    J["teat_l"] = tuple(udder + u3 * np.array([0.015, 0.034, -0.105]))  # the teat base
 
     joints: dict[str, np.ndarray] = {}
     for name, p in J.items():
@@ -237,11 +240,11 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
         prims.append(Limb(bone=bone, part="tail", blend=s(0.015), a=a, b=b, ra=s(np.array([ra, ra * 0.8])), rb=s(np.array([rb, rb * 0.8])), lateral=np.array([0.0, 1.0, 0.0]), child=child))
 
     # ---- udder: a fore-aft attachment, two halves, two teats ----
-    usz = s(us)
+    usz = s(u3)
     prims.append(Ellipsoid(bone="udder", part="udder", blend=s(0.03), center=wj["udder"] + usz * np.array([0.0, 0.0, 0.005]), axes=I3, radii=usz * np.array([0.07, 0.045, 0.045])))
     ellipsoid(wj["udder_half_l"], I3, usz * np.array([0.058, 0.034, 0.058]), "udder_half_l", "udder", s(0.025))
     teat_top = wj["teat_l"] + usz * np.array([-0.006, -0.002, 0.025])
-    limb(teat_top, wj["teat_l"] + usz * np.array([0.008, 0.003, -0.035]), usz * np.array([0.0125, 0.0125]), usz * np.array([0.0105, 0.0105]), "teat_l", "udder", s(0.012))
+    limb(teat_top, wj["teat_l"] + usz * np.array([0.008, 0.003, -0.035]), s(us) * np.array([0.0125, 0.0125]), s(us) * np.array([0.0105, 0.0105]), "teat_l", "udder", s(0.012))
 
     # ---- landmark probes (origin inside the body, direction outward) ----
     def probe(origin, direction) -> Probe:

@@ -118,6 +118,16 @@ def test_poses_stand_on_the_ground_without_interpenetration(model_data: ModelDat
         assert np.abs(seq[1].pose - seq[0].pose).max() < 0.8
 
 
+def test_rest_shapes_do_not_interpenetrate(model_data: ModelData) -> None:
+    corr = template_correspondence(model_data)
+    for goat in sample_herd(4, np.random.default_rng(0), model_data):
+        v = rest_mesh(goat, model_data, corr)
+        ms = pymeshlab.MeshSet()
+        ms.add_mesh(pymeshlab.Mesh(v, model_data.f))
+        ms.compute_selection_by_self_intersections_per_face()
+        assert ms.current_mesh().selected_face_number() == 0, goat.goat_id
+
+
 def test_out_of_shape_detail_is_outside_the_shape_space(model_data: ModelData) -> None:
     corr = template_correspondence(model_data)
     goat = sample_herd(1, np.random.default_rng(4), model_data)[0]

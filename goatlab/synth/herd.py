@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import numpy as np
+import pymeshlab
 import scipy.sparse as sp
 import trimesh
 
@@ -102,8 +103,47 @@ def rest_mesh(goat: SyntheticGoat, model: ModelData, corr: Correspondence) -> np
         model: the model whose topology, part labels and weights are used.
         corr: :func:`template_correspondence` of ``model``.
     """
-    v = shape_goat(corr, goat.anatomy)
-    d = goat.detail
+    base = shape_goat(corr, goat.anatomy)
+    v = _resolve_contacts(base, _add_detail(base, goat.detail, model), model.f)
+    v[:, 2] -= v[:, 2].min()
+    return v
+
+
+def _self_intersecting_vertices(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(K,) vertex ids of the faces that cross another face (MeshLab's test)."""
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(v, faces))
+    ms.compute_selection_by_self_intersections_per_face()
+    return np.unique(faces[ms.current_mesh().face_selection_array()])
+
+
+def _resolve_contacts(base: np.ndarray, detailed: np.ndarray, faces: np.ndarray, rounds: int = 4) -> np.ndarray:
+    """Take the individual detail back where it pushed the surface through itself.
+
+    Where udder and thigh, or flank and stifle, nearly touch, millimetres of relief can make the
+    surfaces cross. Around each crossing (its vertices and two rings of neighbours, blended) the
+    surface returns toward the detail-free shape, for a few rounds.
+    """
+    v = detailed.copy()
+    n = len(v)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    adj = ((adj + adj.T + sp.eye(n)) > 0).astype(np.float64)
+    for _ in range(rounds):
+        bad = _self_intersecting_vertices(v, faces)
+        if len(bad) == 0:
+            break
+        w = np.zeros(n)
+        w[bad] = 1.0
+        for _ in range(2):
+            w = np.maximum(w, 0.5 * (adj @ w > 0))
+        w[bad] = 1.0
+        v = v + w[:, None] * (base - v)
+    return v
+
+
+def _add_detail(v: np.ndarray, d: IndividualDetail, model: ModelData) -> np.ndarray:
+    """The goat's individual detail on its anatomical shape ``v`` (N, 3)."""
     normals = trimesh.Trimesh(v, model.f, process=False).vertex_normals
     # Asymmetry: the left half of the trunk a little wider (narrower when negative), fading to the midline.
     trunk = model.weights[:, [JOINT_INDEX[j] for j in ("pelvis", "spine_lumbar", "spine_thoracic", "withers", "belly")]].sum(1)

@@ -79,7 +79,7 @@ def sequence(category: str, frames: int, rng: np.random.Generator) -> list[Posed
                     _set(pose, f"carpus_{s}", 1, 1.0 * amp * flex)
                     _set(pose, f"fore_fetlock_{s}", 1, 0.3 * amp * flex)
                 else:
-                    _set(pose, f"hip_{s}", 1, 0.2 * amp * prot)
+                    _set(pose, f"hip_{s}", 1, 0.16 * amp * prot)
                     _set(pose, f"stifle_{s}", 1, 0.45 * amp * flex)
                     _set(pose, f"hock_{s}", 1, -0.5 * amp * flex)
                     _set(pose, f"hind_fetlock_{s}", 1, 0.3 * amp * flex)

@@ -99,8 +99,19 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
         "hock_l": (-0.33, 0.085, 0.225),
         "hind_fetlock_l": (-0.31, 0.08, 0.07),
         "hind_hoof_l": (-0.295, 0.08, 0.028),
-        "udder": (-0.235, 0.0, 0.40),
+        "udder": (-0.235, 0.0, 0.40 + 0.5 * (rise - 0.025)),  # hangs from the rear underline
     }
+    # Does with bigger udders stand wider behind: the hind limbs below the hip move apart.
+    spread = 0.03 * max(an.udder_size - 1.0, 0.0)
+    for joint in ("stifle_l", "hock_l", "hind_fetlock_l", "hind_hoof_l"):
+        x, y, z = J[joint]
+        J[joint] = (x, y + spread, z)
+    # Limbs sit on the body wall: they follow the width of the chest (fore) and of the hips (hind).
+    for joint in list(J):
+        if joint.endswith("_l") and joint.split("_")[0] in ("scapula", "shoulder", "elbow", "carpus", "fore"):
+            J[joint] = (J[joint][0], J[joint][1] * cw, J[joint][2])
+        elif joint.endswith("_l") and joint.split("_")[0] in ("hip", "stifle", "hock", "hind"):
+            J[joint] = (J[joint][0], J[joint][1] * hipw, J[joint][2])
     # Neck and head follow the neck length and head size.
     nl, hs = an.neck_length, an.head_size
     neck_dir = np.array([0.62, 0.0, 0.785])  # after _X_SCALE the neck leaves the topline at ~55 degrees
@@ -113,8 +124,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     J["ear_l"] = tuple(head + hs * np.array([0.0, 0.04, 0.045]))
     us = an.udder_size
     # The udder grows mostly in depth: between the thighs and gaskins there is little room to grow
-    # in width (factor 1) or length (square root).
-    u3 = np.array([us**0.5, 1.0, us])
+    # in length (square root); its width follows the pelvis, like the thighs beside it.
+    u3 = np.array([us**0.5, hipw, us])
     udder = np.array(J["udder"])
     J["udder_half_l"] = tuple(udder + u3 * np.array([0.0, 0.027, -0.06]))
     J["teat_l"] = tuple(udder + u3 * np.array([0.015, 0.034, -0.105]))  # the teat base
@@ -146,7 +157,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     ])  # fmt: skip
     top = keys[:, 1].copy()
     top[keys[:, 0] < 0.1] += rise * np.clip((0.1 - keys[keys[:, 0] < 0.1, 0]) / 0.35, 0, 1)
-    depth = (keys[:, 1] - keys[:, 2]) * np.where(keys[:, 0] > -0.2, cd, 1.0)
+    # Chest depth deepens the chest and barrel, fading out over the flank (the stifles sit there).
+    depth = (keys[:, 1] - keys[:, 2]) * np.interp(keys[:, 0], [-0.15, 0.0], [1.0, cd])
     bot = top - depth
     width = keys[:, 3] * np.interp(keys[:, 0], [-0.3, -0.1], [hipw, cw])
     # Warp the keyframes: x by length, z by leg length, all by size (y and width by size only).
@@ -241,7 +253,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
 
     # ---- udder: a fore-aft attachment, two halves, two teats ----
     usz = s(u3)
-    prims.append(Ellipsoid(bone="udder", part="udder", blend=s(0.03), center=wj["udder"] + usz * np.array([0.0, 0.0, 0.005]), axes=I3, radii=usz * np.array([0.07, 0.045, 0.045])))
+    # The attachment keeps its top at the body wall as the udder grows (it grows downward).
+    prims.append(Ellipsoid(bone="udder", part="udder", blend=s(0.03), center=wj["udder"] + s(np.array([0.0, 0.0, 0.005 - 0.045 * (us - 1.0)])), axes=I3, radii=usz * np.array([0.07, 0.045, 0.045])))
     ellipsoid(wj["udder_half_l"], I3, usz * np.array([0.058, 0.034, 0.058]), "udder_half_l", "udder", s(0.025))
     teat_top = wj["teat_l"] + usz * np.array([-0.006, -0.002, 0.025])
     limb(teat_top, wj["teat_l"] + usz * np.array([0.008, 0.003, -0.035]), s(us) * np.array([0.0125, 0.0125]), s(us) * np.array([0.0105, 0.0105]), "teat_l", "udder", s(0.012))

@@ -80,7 +80,7 @@ def measurement_picture(model: ModelData, path: Path, vertices: np.ndarray | Non
               f"CW {m.chest_width:.0f}", f"HW {m.hip_width:.0f}", f"CG {m.chest_girth:.0f}"]  # fmt: skip
     label_pts = np.array([
         (kp["shoulder_point_r"] + kp["pin_r"]) / 2, (kp["withers_top"] + foot(kp["withers_top"])) / 2,
-        (kp["sacrum_top"] + foot(kp["sacrum_top"])) / 2, kp["chest_r"], kp["hip_r"], loop[np.argmin(loop[:, 2])],
+        (kp["sacrum_top"] + foot(kp["sacrum_top"])) / 2, kp["chest_r"], kp["hip_r"], loop[np.argmax(loop[:, 2])],
     ])  # fmt: skip
     ov = Overlay(points=np.stack(list(kp.values())), point_color="red", segments=np.array(segs), segment_color="blue",
                  labels=labels, label_points=label_pts)  # fmt: skip

@@ -44,7 +44,7 @@ def template_pictures(model: ModelData, out_dir: Path) -> list[Path]:
              for view in ("side", "front", "top", "three_quarter", "rear_quarter")]  # fmt: skip
     paths.append(render(v, f, out_dir / "template_parts.png", view="three_quarter", colors=_PART_COLORS[model.part_labels],
                         title="part labels"))  # fmt: skip
-    lmk = np.einsum("lk,lkc->lc", model.landmark_bary, v[f[model.landmark_faces]])
+    lmk = model.landmark_positions(v)
     paths.append(render(v, f, out_dir / "template_landmarks.png", view="three_quarter",
                         overlays=[Overlay(points=lmk, point_color="red")], title="the 32 landmarks"))  # fmt: skip
     for name in POSE_NAMES:

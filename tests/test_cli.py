@@ -7,7 +7,6 @@ import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 import trimesh
 
@@ -39,7 +38,7 @@ def test_console_script_runs() -> None:
 
 
 def _template_landmarks(model: ModelData) -> LandmarkSet:
-    pts = np.einsum("lk,lkc->lc", model.landmark_bary, model.v_template[model.f[model.landmark_faces]])
+    pts = model.landmark_positions(model.v_template)
     return LandmarkSet([Landmark(str(n), "placed", p.astype(float)) for n, p in zip(model.landmark_names, pts)], "m", "x")
 
 

@@ -7,12 +7,11 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pymeshlab
 import pytest
 import trimesh
 
 from goatlab.capture import read_cameras, read_frame
-from goatlab.eval.metrics import accuracy_stats
+from goatlab.eval.metrics import accuracy_stats, self_intersecting_faces
 from goatlab.io.landmarks import read_landmarks
 from goatlab.io.meshes import load_mesh
 from goatlab.measure.goat import measure_model_mesh
@@ -110,10 +109,7 @@ def test_poses_stand_on_the_ground_without_interpenetration(model_data: ModelDat
         for frame in (seq[0], seq[-1]):
             v, _ = pose_goat(model_data, rest, frame)
             assert abs(v[:, 2].min()) < 1e-9
-            ms = pymeshlab.MeshSet()
-            ms.add_mesh(pymeshlab.Mesh(v, model_data.f))
-            ms.compute_selection_by_self_intersections_per_face()
-            assert ms.current_mesh().selected_face_number() <= len(model_data.f) // 500, category
+            assert len(self_intersecting_faces(v, model_data.f)) <= len(model_data.f) // 500, category
         # Consecutive frames of a motion are close (a sequence, not independent poses).
         assert np.abs(seq[1].pose - seq[0].pose).max() < 0.8
 
@@ -122,10 +118,7 @@ def test_rest_shapes_do_not_interpenetrate(model_data: ModelData) -> None:
     corr = template_correspondence(model_data)
     for goat in sample_herd(4, np.random.default_rng(0), model_data):
         v = rest_mesh(goat, model_data, corr)
-        ms = pymeshlab.MeshSet()
-        ms.add_mesh(pymeshlab.Mesh(v, model_data.f))
-        ms.compute_selection_by_self_intersections_per_face()
-        assert ms.current_mesh().selected_face_number() == 0, goat.goat_id
+        assert len(self_intersecting_faces(v, model_data.f)) == 0, goat.goat_id
 
 
 def test_out_of_shape_detail_is_outside_the_shape_space(model_data: ModelData) -> None:

@@ -6,12 +6,12 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
-import pymeshlab
 import pytest
 import scipy.sparse as sp
 import torch
 import trimesh
 
+from goatlab.eval.metrics import self_intersecting_faces
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, save_model
 from goatlab.model.poses import POSE_NAMES, example_pose
@@ -29,13 +29,6 @@ def _mesh(model: ModelData, v: np.ndarray | None = None) -> trimesh.Trimesh:
     return trimesh.Trimesh(model.v_template if v is None else v, model.f, process=False)
 
 
-def _self_intersecting_faces(v: np.ndarray, f: np.ndarray) -> int:
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.asarray(v, np.float64), f))
-    ms.compute_selection_by_self_intersections_per_face()
-    return int(ms.current_mesh().selected_face_number())
-
-
 def test_sizes_names_and_topology(model_data: ModelData) -> None:
     assert model_data.num_joints == 41 and list(model_data.joint_names) == list(JOINT_NAMES)
     assert list(model_data.landmark_names) == list(LANDMARK_NAMES)
@@ -44,14 +37,14 @@ def test_sizes_names_and_topology(model_data: ModelData) -> None:
     mesh = _mesh(model_data)
     assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
     assert len(mesh.split(only_watertight=False)) == 1 and mesh.euler_number == 2  # one closed sphere-like surface
-    assert _self_intersecting_faces(model_data.v_template, model_data.f) == 0
+    assert len(self_intersecting_faces(model_data.v_template, model_data.f)) == 0
     assert model_data.num_betas > 0 and np.all(np.diff(model_data.shape_std) <= 0)
 
 
 def test_stands_on_the_ground_facing_plus_x(model_data: ModelData) -> None:
     v = model_data.v_template
     assert abs(v[:, 2].min()) < 2e-3  # hooves on z = 0
-    lmk = dict(zip(LANDMARK_NAMES, np.einsum("lk,lkc->lc", model_data.landmark_bary, v[model_data.f[model_data.landmark_faces]])))
+    lmk = dict(zip(LANDMARK_NAMES, model_data.landmark_positions(v)))
     assert lmk["nose"][0] > lmk["withers"][0] > lmk["sacrum"][0] > lmk["pin_l"][0]
     assert lmk["eye_l"][1] > 0 > lmk["eye_r"][1] and lmk["hip_l"][1] > 0 > lmk["hip_r"][1]
     assert lmk["sacrum"][2] > lmk["withers"][2]  # pelvis higher than the withers at this age
@@ -117,14 +110,14 @@ def test_60_degree_bends_keep_the_surface_whole(model_data: ModelData, bend: dic
     ratio = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) / rest.edges_unique_length
     assert ratio.max() < 3.0 and ratio.min() > 0.1  # the skin over a flexed stifle stretches most
     # Linear blend skinning may fold a few triangles in the crease of a bend: at most 0.1 % of faces.
-    assert _self_intersecting_faces(v, model_data.f) <= len(model_data.f) // 1000
+    assert len(self_intersecting_faces(v, model_data.f)) <= len(model_data.f) // 1000
 
 
 def test_example_poses_are_clean(model_data: ModelData) -> None:
     gm = GoatModel(model_data, dtype=torch.float64)
     for name in POSE_NAMES:
         v = gm(pose=torch.as_tensor(example_pose(name))[None]).vertices[0].numpy()
-        assert _self_intersecting_faces(v, model_data.f) <= len(model_data.f) // 1000, name
+        assert len(self_intersecting_faces(v, model_data.f)) <= len(model_data.f) // 1000, name
 
 
 def test_shape_space_makes_plausible_goats(model_data: ModelData) -> None:

@@ -8,9 +8,10 @@ from goatlab.eval.metrics import (
     mesh_to_scan,
     nearest_distances,
     scan_to_mesh,
+    self_intersecting_faces,
 )
 
 __all__ = [
     "accuracy_stats", "chamfer", "completeness", "measurement_errors", "mesh_to_scan", "nearest_distances",
-    "scan_to_mesh",
+    "scan_to_mesh", "self_intersecting_faces",
 ]  # fmt: skip

@@ -20,6 +20,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+import pymeshlab
 import trimesh
 from scipy.spatial import cKDTree
 
@@ -169,6 +170,17 @@ def measurement_errors(pred: Mapping[str, Any] | Any, truth: Mapping[str, Any] |
         out[key] = {"mae_mm": float(err.mean()), "mape_pct": float(100.0 * (err / t[key]).mean())}
     out["mean"] = {m: float(np.mean([out[k][m] for k in MEASUREMENT_KEYS])) for m in ("mae_mm", "mape_pct")}
     return out
+
+
+def self_intersecting_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(K,) indices of the faces of a mesh (vertices (N, 3), faces (F, 3)) that cross another face.
+
+    MeshLab's exact triangle-triangle test; faces that only share an edge or a vertex do not count.
+    """
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces)))
+    ms.compute_selection_by_self_intersections_per_face()
+    return np.flatnonzero(ms.current_mesh().face_selection_array())
 
 
 def _points(x: Surface, name: str) -> np.ndarray:

@@ -23,9 +23,7 @@ from goatlab.model.model_file import ModelData
 
 def model_keypoints(model: ModelData, vertices: np.ndarray) -> dict[str, np.ndarray]:
     """Measurement keypoints (name -> (3,) metres) on a mesh (N, 3) of the model's topology."""
-    tri = vertices[model.f[model.keypoint_faces]]  # (P, 3, 3)
-    pts = np.einsum("pk,pkc->pc", model.keypoint_bary.astype(np.float64), tri)
-    return {str(n): p for n, p in zip(model.keypoint_names, pts)}
+    return {str(n): p for n, p in zip(model.keypoint_names, model.keypoint_positions(vertices))}
 
 
 def measure_model_mesh(model: ModelData, vertices: np.ndarray, ground_z: float | None = None) -> Measurements:

@@ -73,6 +73,14 @@ class ModelData:
     def num_betas(self) -> int:
         return int(self.shapedirs.shape[2])
 
+    def landmark_positions(self, vertices: np.ndarray) -> np.ndarray:
+        """(L, 3) the annotation landmarks on a mesh (N, 3) of this model's topology."""
+        return _surface_points(vertices, self.f, self.landmark_faces, self.landmark_bary)
+
+    def keypoint_positions(self, vertices: np.ndarray) -> np.ndarray:
+        """(P, 3) the measurement keypoints on a mesh (N, 3) of this model's topology."""
+        return _surface_points(vertices, self.f, self.keypoint_faces, self.keypoint_bary)
+
     def validate(self, source: str = "model") -> None:
         """Check shapes and invariants; raise :class:`GoatlabInputError` naming ``source``."""
         n, j = self.v_template.shape[0], len(self.joint_names)
@@ -110,6 +118,14 @@ class ModelData:
         out.update(self.extras)
         out["format"] = np.array(MODEL_FORMAT)
         return out
+
+
+def _surface_points(vertices: np.ndarray, faces: np.ndarray, which: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """(P, 3) points given as face ``which`` (P,) and barycentric ``bary`` (P, 3) on a mesh (N, 3).
+
+    The numpy twin of :func:`goatlab.model.lbs.vertices2landmarks` (which is the batched torch one).
+    """
+    return np.einsum("pk,pkc->pc", bary.astype(np.float64), np.asarray(vertices, dtype=np.float64)[faces[which]])
 
 
 _REQUIRED = [f.name for f in dataclasses.fields(ModelData) if f.name not in ("posedirs", "extras")]

@@ -55,12 +55,6 @@ def _json(path: Path, data: object) -> None:
     atomic_write_text(path, json.dumps(data, indent=1) + "\n", keep_previous=False)
 
 
-def _landmarks_on(model: ModelData, vertices: np.ndarray) -> np.ndarray:
-    """(32, 3) the model's landmarks on a mesh (N, 3) of its topology."""
-    tri = vertices[model.f[model.landmark_faces]]
-    return np.einsum("lk,lkc->lc", model.landmark_bary.astype(np.float64), tri)
-
-
 def scan_landmarks(names: Sequence[str], truth: np.ndarray, scan: trimesh.Trimesh) -> LandmarkSet:
     """Ground-truth landmarks (L, 3) moved onto the scan surface; occluded where the scan misses them."""
     closest, dist, _ = trimesh.proximity.closest_point(scan, truth)
@@ -99,7 +93,7 @@ def write_frame_dir(
     gt = out / "gt"
     save_mesh(gt / "mesh.ply", verts, model.f, keep_previous=False)
     save_mesh(gt / "rest.ply", rest, model.f, keep_previous=False)
-    truth = _landmarks_on(model, verts)
+    truth = model.landmark_positions(verts)
     names = [str(n) for n in model.landmark_names]
     write_landmarks(gt / "landmarks.json", LandmarkSet([Landmark(n, "placed", p) for n, p in zip(names, truth)], "m", "gt/mesh.ply"), keep_previous=False)
     _json(gt / "measurements.json", measure_model_mesh(model, rest).to_json_dict())

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 import numpy as np
-import pymeshlab
 import scipy.sparse as sp
 import trimesh
 
+from goatlab.eval.metrics import self_intersecting_faces
 from goatlab.model.model_file import ModelData
 from goatlab.model.skeleton import JOINT_INDEX, PART_NAMES
 from goatlab.template.anatomy import GoatAnatomy, anatomy_for_age
@@ -82,12 +82,16 @@ def template_correspondence(model: ModelData) -> Correspondence:
     return correspondence(body_plan(GoatAnatomy()).primitives, model.v_template.astype(np.float64))
 
 
+def _vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
+    """(N, N) 0/1 symmetric matrix of the mesh edges (no self-loops)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    return ((adj + adj.T) > 0).astype(np.float64)
+
+
 def _smooth_along_surface(values: np.ndarray, faces: np.ndarray, iterations: int) -> np.ndarray:
     """Average ``values`` (N,) over each vertex's 1-ring, ``iterations`` times."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    n = len(values)
-    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    adj = ((adj + adj.T) > 0).astype(np.float64)
+    adj = _vertex_adjacency(faces, len(values))
     step = sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj
     out = values
     for _ in range(iterations):
@@ -109,14 +113,6 @@ def rest_mesh(goat: SyntheticGoat, model: ModelData, corr: Correspondence) -> np
     return v
 
 
-def _self_intersecting_vertices(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(K,) vertex ids of the faces that cross another face (MeshLab's test)."""
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(v, faces))
-    ms.compute_selection_by_self_intersections_per_face()
-    return np.unique(faces[ms.current_mesh().face_selection_array()])
-
-
 def _resolve_contacts(base: np.ndarray, detailed: np.ndarray, faces: np.ndarray, rounds: int = 4) -> np.ndarray:
     """Take the individual detail back where it pushed the surface through itself.
 
@@ -126,13 +122,12 @@ def _resolve_contacts(base: np.ndarray, detailed: np.ndarray, faces: np.ndarray,
     """
     v = detailed.copy()
     n = len(v)
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    adj = ((adj + adj.T + sp.eye(n)) > 0).astype(np.float64)
+    adj = _vertex_adjacency(faces, n) + sp.eye(n)
     for _ in range(rounds):
-        bad = _self_intersecting_vertices(v, faces)
-        if len(bad) == 0:
+        crossing = self_intersecting_faces(v, faces)
+        if len(crossing) == 0:
             break
+        bad = np.unique(faces[crossing])
         w = np.zeros(n)
         w[bad] = 1.0
         for _ in range(2):

@@ -20,6 +20,10 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
       echo "run.sh: please install Debian's libusb-1.0-0 (needed by open3d): sudo apt-get install libusb-1.0-0" >&2
     fi
   fi
+  # The GUI tests drive Debian's chromium headless (playwright, executable_path=/usr/bin/chromium).
+  if [ ! -x /usr/bin/chromium ] && [ "$(id -u)" = 0 ]; then
+    (apt-get update -qq && apt-get install -y -qq chromium) >/dev/null || echo "run.sh: could not install chromium; the GUI tests will be skipped" >&2
+  fi
   python3 -m venv "$venv"
   "$venv/bin/python" -m pip install --quiet --upgrade pip
   # torch is pinned in pyproject.toml (2.13.0, the CPU build); an unpinned torch pulls GBs of CUDA.

@@ -89,6 +89,10 @@ class GoatModel(nn.Module):
         return int(self.shapedirs.shape[2])
 
     @property
+    def num_vertices(self) -> int:
+        return int(self.v_template.shape[0])
+
+    @property
     def num_joints(self) -> int:
         return len(self.joint_names)
 
@@ -113,6 +117,7 @@ class GoatModel(nn.Module):
         pose: Tensor | None = None,
         transl: Tensor | None = None,
         scale: Tensor | None = None,
+        displacements: Tensor | None = None,
     ) -> GoatOutput:
         """Pose and shape the goat.
 
@@ -122,6 +127,8 @@ class GoatModel(nn.Module):
                 is the global orientation, about the pelvis joint.
             transl: (B, 3) translation, metres.
             scale: (B, 1) or (B,) uniform scale about the origin, applied before translation.
+            displacements: (B, N, 3) per-vertex rest-pose offsets (metres), moving the surface but
+                not the joints; ``v_shaped`` then is the displaced rest surface.
 
         Returns:
             :class:`GoatOutput`.
@@ -138,7 +145,7 @@ class GoatModel(nn.Module):
         k = betas.shape[1]
         verts, joints, v_shaped, transforms = L.lbs(
             betas, pose, self.v_template, self.shapedirs[:, :, :k], self.J_regressor, self.parents,
-            self.lbs_weights, self.posedirs,
+            self.lbs_weights, self.posedirs, displacements,
         )  # fmt: skip
         if scale is not None:
             s = scale.reshape(b, 1, 1).to(dtype)

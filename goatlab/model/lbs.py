@@ -170,6 +170,7 @@ def lbs(
     parents: Sequence[int] | Tensor,
     weights: Tensor,
     posedirs: Tensor | None = None,
+    displacements: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Shape, then pose, a template mesh.
 
@@ -182,15 +183,19 @@ def lbs(
         parents: (J,) parent indices, -1 for the root.
         weights: (N, J) skinning weights.
         posedirs: optional (N, 3, 9 (J - 1)) pose blend shapes.
+        displacements: optional (B, N, 3) free per-vertex offsets in the rest pose (metres), added
+            after the joints are regressed, so they move the surface but not the skeleton (SMPL+D).
 
     Returns:
         vertices: (B, N, 3) posed vertices.
         joints: (B, J, 3) posed joints.
-        v_shaped: (B, N, 3) shaped rest-pose vertices.
+        v_shaped: (B, N, 3) shaped rest-pose vertices, displacements included.
         rel_transforms: (B, J, 4, 4) skinning transforms.
     """
     v_shaped = v_template[None].to(betas.dtype) + blend_shapes(betas, shapedirs.to(betas.dtype))
     j_rest = vertices2joints(j_regressor.to(betas.dtype), v_shaped)
+    if displacements is not None:
+        v_shaped = v_shaped + displacements
     rot_mats = batch_rodrigues(pose)
     v_posed = v_shaped
     if posedirs is not None:

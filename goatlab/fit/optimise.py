@@ -1,0 +1,132 @@
+"""The fit's free parameters and the generic stage loop (Adam, weighted terms, a stopping rule).
+
+Scan registration and single-view fitting differ only in their data terms: each passes a function
+that returns the unweighted terms (dimensionless, see :mod:`goatlab.fit.stages`) for the current
+model output, and this loop weights them, steps, and stops when converged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from goatlab.fit.stages import Stage
+from goatlab.model.goat_model import GoatModel, GoatOutput
+
+UNIT = 0.01  # metres: every squared residual is divided by UNIT^2 (see goatlab.fit.stages)
+
+
+@dataclasses.dataclass
+class FitParams:
+    """Leaf tensors of one goat's fit (batch of one).
+
+    ``orient`` is the pelvis rotation (axis-angle, model to output frame), ``pose`` the other joints,
+    ``log_scale`` the log of the uniform scale, ``displacements`` the rest-pose offsets (metres).
+    """
+
+    orient: Tensor  # (1, 3)
+    pose: Tensor  # (1, J - 1, 3)
+    transl: Tensor  # (1, 3) metres
+    log_scale: Tensor  # (1, 1)
+    betas: Tensor  # (1, K)
+    displacements: Tensor  # (1, N, 3) metres
+
+    @classmethod
+    def zeros(cls, model: GoatModel) -> FitParams:
+        z = model.v_template.new_zeros
+        return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), z(1, model.num_betas),
+                   z(1, model.num_vertices, 3))  # fmt: skip
+
+    def tensors(self) -> dict[str, Tensor]:
+        return {"orient": self.orient, "pose": self.pose, "transl": self.transl, "scale": self.log_scale,
+                "betas": self.betas, "displacements": self.displacements}  # fmt: skip
+
+    def full_pose(self) -> Tensor:
+        """(1, J, 3) axis-angle pose, the root first."""
+        return torch.cat([self.orient[:, None], self.pose], dim=1)
+
+    def scale(self) -> Tensor:
+        return self.log_scale.exp()
+
+    def forward(self, model: GoatModel, num_betas: int | None = None) -> GoatOutput:
+        k = model.num_betas if num_betas is None else num_betas
+        return model(self.betas[:, :k], self.full_pose(), self.transl, self.scale(), self.displacements)
+
+    def copy(self) -> FitParams:
+        return FitParams(**{f.name: getattr(self, f.name).detach().clone() for f in dataclasses.fields(self)})
+
+    def to_json(self) -> dict:
+        """Parameters of ``fit.json``: betas, pose (J, 3), translation, scale."""
+        return {
+            "betas": self.betas[0].tolist(),
+            "pose": self.full_pose()[0].tolist(),
+            "translation": self.transl[0].tolist(),
+            "scale": float(self.scale()[0, 0]),
+        }
+
+
+@dataclasses.dataclass
+class StageLog:
+    """What one stage did: iterations run, final weighted terms, seconds, whether it converged."""
+
+    name: str
+    iterations: int
+    converged: bool
+    seconds: float
+    loss: float
+    terms: dict[str, float]
+
+
+TermsFn = Callable[[GoatOutput, FitParams, Stage, bool], dict[str, Tensor]]
+Callback = Callable[[str, int, np.ndarray], None]
+
+
+def run_stage(
+    model: GoatModel, params: FitParams, stage: Stage, terms_fn: TermsFn, callback: Callback | None = None,
+    callback_every: int = 10,
+) -> StageLog:  # fmt: skip
+    """Optimise the stage's free parameters in place.
+
+    Args:
+        terms_fn: ``(output, params, stage, refresh) -> {term: unweighted loss}``; ``refresh`` asks it to
+            recompute its correspondences (every ``stage.match_every`` iterations).
+        callback: called as ``(stage name, iteration, vertices (N, 3))`` every ``callback_every`` steps,
+            for a live view.
+    """
+    t0 = time.perf_counter()
+    leaves = params.tensors()
+    free = [leaves[name] for name in stage.free]
+    for name, t in leaves.items():
+        t.requires_grad_(name in stage.free)
+    opt = torch.optim.Adam(free, lr=stage.lr)
+    best, since_best, it, converged = float("inf"), 0, 0, False
+    terms: dict[str, Tensor] = {}
+    loss = torch.zeros(())
+    for it in range(1, stage.max_iters + 1):
+        opt.zero_grad(set_to_none=True)
+        out = params.forward(model, stage.num_betas)
+        terms = terms_fn(out, params, stage, (it - 1) % stage.match_every == 0)
+        loss = sum(stage.weight(k) * v for k, v in terms.items())
+        loss.backward()
+        opt.step()
+        if callback is not None and it % callback_every == 0:
+            callback(stage.name, it, out.vertices[0].detach().cpu().numpy())
+        value = float(loss)
+        if (it - 1) % stage.match_every == 0:
+            continue  # the loss jumps when correspondences change; judge convergence between refreshes
+        if value < best * (1 - stage.tol):
+            best, since_best = value, 0
+        else:
+            since_best += 1
+            if since_best >= stage.patience:
+                converged = True
+                break
+    for t in leaves.values():
+        t.requires_grad_(False)
+    return StageLog(stage.name, it, converged, time.perf_counter() - t0, float(loss),
+                    {k: float(stage.weight(k) * v) for k, v in terms.items()})  # fmt: skip

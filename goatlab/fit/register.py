@@ -1,0 +1,313 @@
+"""Registration of the goat model to a fused scan from clicked landmarks (the paper's core).
+
+Stages (:data:`goatlab.fit.stages.REGISTRATION_STAGES`): a similarity from the landmarks (Umeyama),
+then pose by linear blend skinning with landmark, two-way scan correspondence, scale, collision and
+joint-limit terms, then shape (betas), then a per-vertex displacement field in the rest pose with
+Laplacian, edge-length and normal-consistency terms. The displacements live in the rest pose, so the
+rest mesh (``rest.ply``) is the exact inverse LBS of the displaced posed mesh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import open3d as o3d
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+from torch import Tensor
+
+from goatlab.eval import metrics as M
+from goatlab.fit.losses import MeshRegulariser, Pairs, landmark_loss, nearest_pairs, pair_loss, vertex_normals
+from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, run_stage
+from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
+from goatlab.fit.rigid import Similarity, umeyama
+from goatlab.fit.stages import REGISTRATION_STAGES, Stage
+from goatlab.io.errors import GoatlabInputError
+from goatlab.io.landmarks import LandmarkSet
+from goatlab.measure.goat import measure_model_mesh
+from goatlab.measure.measurements import Measurements
+from goatlab.model.goat_model import GoatModel
+
+MIN_LANDMARKS = 4
+MAX_LANDMARK_GAP = 0.03  # metres: a placed landmark further than this from the scan is not on it
+SAMPLES = 4000  # correspondences per direction per refresh
+
+
+@dataclasses.dataclass
+class Scan:
+    """A scan ready for fitting: points with unit normals (metres) and a KD-tree over them."""
+
+    points: np.ndarray  # (S, 3)
+    normals: np.ndarray  # (S, 3)
+    tree: cKDTree
+    surface: trimesh.Trimesh | np.ndarray  # the triangles when the scan is a mesh, else the points
+    source: str
+
+    @classmethod
+    def from_geometry(cls, geometry: trimesh.Trimesh | trimesh.PointCloud | np.ndarray, source: str = "scan") -> Scan:
+        """From a triangle mesh (vertex normals) or points (normals estimated, oriented outward)."""
+        if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+            mesh = geometry
+            points = np.asarray(mesh.vertices, float)
+            normals = np.asarray(mesh.vertex_normals, float)
+            surface: trimesh.Trimesh | np.ndarray = mesh
+        else:
+            points = np.asarray(geometry.vertices if hasattr(geometry, "vertices") else geometry, float)
+            normals = _estimate_normals(points) if len(points) >= 10 else np.zeros_like(points)
+            surface = points
+        if len(points) < 100 or not np.isfinite(points).all():
+            raise GoatlabInputError(f"{source}: the scan is empty or holds non-finite points ({len(points)} points)")
+        return cls(points, normals, cKDTree(points), surface, source)
+
+
+def _estimate_normals(points: np.ndarray) -> np.ndarray:
+    """Unit normals (S, 3) of points, oriented away from their centroid (a body is roughly convex)."""
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.03, max_nn=30))
+    n = np.asarray(pcd.normals)
+    flip = ((points - points.mean(axis=0)) * n).sum(axis=1) < 0
+    n[flip] *= -1
+    return n
+
+
+@dataclasses.dataclass
+class Registration:
+    """The result of :func:`register_scan` (metres, the scan's frame for ``posed_vertices``)."""
+
+    params: FitParams
+    posed_vertices: np.ndarray  # (N, 3)
+    rest_vertices: np.ndarray  # (N, 3) canonical rest pose, scale applied
+    faces: np.ndarray  # (F, 3)
+    initial: Similarity
+    stages: list[StageLog]
+    metrics: dict[str, float]
+    quality: dict
+    timings_s: dict[str, float]
+    measurements: Measurements
+
+    def fit_json(self, source: dict) -> dict:
+        """The ``fit.json`` content of interfaces.md."""
+        return {
+            "format": "goatlab.fit/1",
+            "kind": "registration",
+            **self.params.to_json(),
+            "metrics": self.metrics,
+            "quality": self.quality,
+            "timings_s": self.timings_s,
+            "stages": [dataclasses.asdict(s) for s in self.stages],
+            "measurements": self.measurements.to_json_dict(),
+            "source": source,
+        }
+
+
+def landmark_targets(landmarks: LandmarkSet, names: Sequence[str], source: str) -> tuple[np.ndarray, np.ndarray]:
+    """(L, 3) positions in metres (0 where missing) and (L,) weights of ``names``; checks the count."""
+    lms = landmarks.in_units("m")
+    unknown = sorted(set(lms.names) - set(names))
+    if unknown:
+        raise GoatlabInputError(f"{source}: unknown landmark names {unknown}")
+    pos, w = lms.positions(names), lms.weights(names)
+    w = np.where(np.isfinite(pos).all(axis=1), w, 0.0)
+    if (w > 0).sum() < MIN_LANDMARKS:
+        raise GoatlabInputError(
+            f"{source}: only {int((w > 0).sum())} landmarks are placed; registration needs at least {MIN_LANDMARKS}"
+        )
+    return np.nan_to_num(pos), w
+
+
+def initial_alignment(model: GoatModel, targets: np.ndarray, weights: np.ndarray, source: str) -> Similarity:
+    """Similarity from the mean goat's landmarks onto the scan's, with a plausibility check."""
+    rest = model.data.landmark_positions(model.data.v_template.astype(float))
+    sim = umeyama(rest, targets, weights)
+    if not 0.5 < sim.scale < 2.0:
+        raise GoatlabInputError(
+            f"{source}: the landmarks span {sim.scale:.2f} times the mean goat: wrong units, or not a goat"
+        )
+    return sim
+
+
+def params_from_similarity(model: GoatModel, sim: Similarity) -> FitParams:
+    """Fit parameters placing the mean goat by ``sim`` (the pelvis rotation is about the pelvis joint)."""
+    p = FitParams.zeros(model)
+    j0 = (model.J_regressor[0] @ model.v_template).double().numpy()
+    t = sim.translation - sim.scale * j0 + sim.scale * sim.rotation @ j0
+    dtype = p.orient.dtype
+    p.orient[:] = torch.as_tensor(Rotation.from_matrix(sim.rotation).as_rotvec(), dtype=dtype)
+    p.transl[:] = torch.as_tensor(t, dtype=dtype)
+    p.log_scale[:] = float(np.log(sim.scale))
+    return p
+
+
+class ScanTerms:
+    """The registration's terms for one scan (see :mod:`goatlab.fit.stages` for their units)."""
+
+    def __init__(self, model: GoatModel, scan: Scan, targets: np.ndarray, weights: np.ndarray, log_scale0: float,
+                 seed: int = 0) -> None:  # fmt: skip
+        self.model, self.scan = model, scan
+        dtype = model.v_template.dtype
+        self.targets = torch.as_tensor(targets, dtype=dtype)
+        self.weights = torch.as_tensor(weights, dtype=dtype)
+        self.log_scale0 = log_scale0
+        self.rng = np.random.default_rng(seed)
+        self.faces = model.faces
+        lo, hi = joint_limits(model.joint_names)
+        self.lower, self.upper = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
+        data = model.data
+        self.collision = CollisionModel.build(
+            data.v_template, data.J_regressor @ data.v_template, data.weights, data.parents, model.joint_names
+        )
+        self.regulariser = MeshRegulariser.build(data.f, data.num_vertices, dtype)
+        stiff_names = [str(n) for n in data.part_names]
+        self.part_labels = np.asarray(data.part_labels)
+        self._stiff_names = stiff_names
+        self.s2m: Pairs | None = None
+        self.m2s: Pairs | None = None
+
+    def stiffness(self, stage: Stage) -> Tensor:
+        """(N, 1) per-vertex multiplier of the displacement regularisers."""
+        per_part = np.array([stage.part_stiffness.get(n, 1.0) for n in self._stiff_names])
+        return torch.as_tensor(per_part[self.part_labels], dtype=self.targets.dtype)[:, None]
+
+    def refresh(self, vertices: Tensor, stage: Stage) -> None:
+        """Recompute both directions' correspondences for the current posed mesh (N, 3)."""
+        v = vertices.detach()
+        n = vertex_normals(v, self.faces).numpy()
+        v = v.numpy()
+        dtype = self.targets.dtype
+        mv = self.rng.choice(len(v), size=min(SAMPLES, len(v)), replace=False)
+        qi, ti = nearest_pairs(v[mv], n[mv], self.scan.tree, self.scan.normals, stage.max_distance)
+        self.m2s = Pairs.of(mv[qi], self.scan.points[ti], self.scan.normals[ti], dtype)
+        sv = self.rng.choice(len(self.scan.points), size=min(SAMPLES, len(self.scan.points)), replace=False)
+        qi, ti = nearest_pairs(self.scan.points[sv], self.scan.normals[sv], cKDTree(v), n, stage.max_distance)
+        self.s2m = Pairs.of(ti, self.scan.points[sv[qi]], self.scan.normals[sv[qi]], dtype)
+
+    def __call__(self, out, params: FitParams, stage: Stage, refresh: bool) -> dict[str, Tensor]:
+        verts = out.vertices[0]
+        terms: dict[str, Tensor] = {}
+        w = stage.weight
+        if w("landmark"):
+            terms["landmark"] = landmark_loss(out.landmarks, self.targets, self.weights) / UNIT**2
+        if w("scan_to_model") or w("model_to_scan"):
+            if refresh or self.s2m is None:
+                self.refresh(verts, stage)
+            terms["scan_to_model"] = pair_loss(verts, self.s2m, stage.sigma) / UNIT**2
+            terms["model_to_scan"] = pair_loss(verts, self.m2s, stage.sigma) / UNIT**2
+        if w("scale"):
+            terms["scale"] = ((params.log_scale - self.log_scale0) ** 2).sum() / UNIT**2
+        if w("collision"):
+            terms["collision"] = self.collision.loss(out.vertices, out.joints) / UNIT**2
+        if w("pose_limits"):
+            terms["pose_limits"] = joint_limit_loss(params.full_pose(), self.lower, self.upper)
+        if w("pose_l2"):
+            terms["pose_l2"] = pose_l2(params.full_pose())
+        if w("shape"):
+            terms["shape"] = shape_prior(params.betas)
+        if w("laplacian") or w("edge") or w("normal"):
+            d = params.displacements[0]
+            rest = out.v_shaped[0]
+            base = rest - d
+            stiff = self.stiffness(stage)
+            lap = torch.sparse.mm(self.regulariser.laplacian, d)
+            terms["laplacian"] = (stiff * lap**2).sum(dim=1).mean() / UNIT**2
+            terms["edge"] = self.regulariser.edge_loss(rest, base) / UNIT**2
+            terms["normal"] = self.regulariser.normal_loss(rest, self.faces, base)
+        return terms
+
+
+def register_scan(
+    scan: Scan,
+    landmarks: LandmarkSet,
+    model: GoatModel,
+    stages: Sequence[Stage] = REGISTRATION_STAGES,
+    callback: Callback | None = None,
+    ground_truth: trimesh.Trimesh | None = None,
+    seed: int = 0,
+) -> Registration:
+    """Fit the model to a scan.
+
+    Args:
+        scan: the fused scan (:meth:`Scan.from_geometry`), metres.
+        landmarks: its clicked landmarks; at least 4 placed, unsure ones count half, occluded none.
+        model: the goat model (its shape space decides how far the betas reach).
+        stages: the coarse-to-fine schedule.
+        callback: ``(stage, iteration, vertices)`` for a live view.
+        ground_truth: the true posed surface when the scan is synthetic (adds ``gt_*`` metrics).
+
+    Raises:
+        GoatlabInputError: too few landmarks, landmarks not on this scan, implausible size.
+    """
+    t0 = time.perf_counter()
+    targets, weights = landmark_targets(landmarks, model.landmark_names, scan.source)
+    gap = scan.tree.query(targets[weights > 0], workers=1)[0]
+    if np.median(gap) > MAX_LANDMARK_GAP:
+        raise GoatlabInputError(
+            f"{scan.source}: the landmarks lie {np.median(gap) * 1000:.0f} mm (median) off the scan: "
+            "a landmark file of another scan, or other units"
+        )
+    sim = initial_alignment(model, targets, weights, scan.source)
+    params = params_from_similarity(model, sim)
+    terms = ScanTerms(model, scan, targets, weights, float(np.log(sim.scale)), seed)
+    timings = {"setup": time.perf_counter() - t0}
+    logs = []
+    for stage in stages:
+        logs.append(run_stage(model, params, stage, terms, callback))
+        timings[stage.name] = logs[-1].seconds
+    with torch.no_grad():
+        out = params.forward(model)
+    posed = out.vertices[0].double().numpy()
+    rest = (out.v_shaped[0] * params.scale()[0, 0]).double().numpy()
+    t1 = time.perf_counter()
+    metrics = scan_metrics(scan, posed, model.data.f, out.landmarks[0].double().numpy(), targets, weights, ground_truth)
+    measurements = measure_model_mesh(model.data, rest)
+    timings["metrics"] = time.perf_counter() - t1
+    timings["total"] = time.perf_counter() - t0
+    return Registration(params, posed, rest, np.asarray(model.data.f), sim, logs, metrics, quality(metrics), timings,
+                        measurements)  # fmt: skip
+
+
+def scan_metrics(
+    scan: Scan, posed: np.ndarray, faces: np.ndarray, landmarks: np.ndarray, targets: np.ndarray,
+    weights: np.ndarray, ground_truth: trimesh.Trimesh | None = None,
+) -> dict[str, float]:  # fmt: skip
+    """Metrics of interfaces.md (mm), the landmark residual, the scan's coverage and, given the true
+    surface, the same against it (``gt_`` keys)."""
+    mesh = trimesh.Trimesh(posed, faces, process=False)
+    d_scan = M.nearest_distances(scan.points, mesh)
+    out = {
+        "scan_to_mesh": float(d_scan.mean() * 1000),
+        "mesh_to_scan": M.mesh_to_scan(posed, scan.surface),
+    }
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    placed = weights > 0
+    out["landmark_rms"] = float(np.sqrt((((landmarks - targets)[placed]) ** 2).sum(axis=1).mean()) * 1000)
+    out["coverage_20mm"] = float((d_scan < 0.02).mean())
+    if ground_truth is not None:
+        out["gt_scan_to_mesh"] = M.scan_to_mesh(ground_truth, mesh)
+        out["gt_mesh_to_scan"] = M.mesh_to_scan(posed, ground_truth)
+        out["gt_chamfer"] = 0.5 * (out["gt_scan_to_mesh"] + out["gt_mesh_to_scan"])
+    return out
+
+
+# Quality bands (mm): a registration with larger residuals is not reported as a success.
+GOOD_CHAMFER_MM, POOR_CHAMFER_MM = 10.0, 20.0
+GOOD_LANDMARK_MM = 30.0
+GOOD_COVERAGE = 0.9
+
+
+def quality(metrics: dict[str, float]) -> dict:
+    """``{"flag": "good" | "poor" | "failed", "reasons": [...]}`` from the residuals."""
+    reasons = []
+    if metrics["chamfer"] > GOOD_CHAMFER_MM:
+        reasons.append(f"chamfer {metrics['chamfer']:.1f} mm > {GOOD_CHAMFER_MM:.0f}")
+    if metrics["landmark_rms"] > GOOD_LANDMARK_MM:
+        reasons.append(f"landmark RMS {metrics['landmark_rms']:.1f} mm > {GOOD_LANDMARK_MM:.0f}")
+    if metrics["coverage_20mm"] < GOOD_COVERAGE:
+        reasons.append(f"only {metrics['coverage_20mm']:.0%} of the scan within 20 mm of the fit")
+    bad = metrics["chamfer"] > POOR_CHAMFER_MM or metrics["coverage_20mm"] < 0.7
+    flag = "failed" if bad else ("poor" if reasons else "good")
+    return {"flag": flag, "reasons": reasons}

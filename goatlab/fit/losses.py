@@ -112,7 +112,7 @@ class MeshRegulariser:
                             shape=(num_vertices, num_vertices)).tocsr()  # fmt: skip
         deg = np.asarray(adj.sum(axis=1)).ravel()
         lap = (sp.eye(num_vertices) - sp.diags(1.0 / np.maximum(deg, 1)) @ adj).tocoo()
-        lap_t = torch.sparse_coo_tensor(np.vstack([lap.row, lap.col]), lap.data, lap.shape, dtype=dtype).coalesce()
+        lap_t = torch.sparse_coo_tensor(np.vstack([lap.row, lap.col]), lap.data, lap.shape, dtype=dtype, check_invariants=False).coalesce()
         # Faces sharing an edge: sort the directed half-edges by their undirected key.
         half = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
         key = np.sort(half, axis=1)

@@ -116,7 +116,7 @@ def run_stage(
         opt.step()
         if callback is not None and it % callback_every == 0:
             callback(stage.name, it, out.vertices[0].detach().cpu().numpy())
-        value = float(loss)
+        value = float(loss.detach())
         if (it - 1) % stage.match_every == 0:
             continue  # the loss jumps when correspondences change; judge convergence between refreshes
         if value < best * (1 - stage.tol):

@@ -10,8 +10,11 @@ rest mesh (``rest.ply``) is the exact inverse LBS of the displaced posed mesh.
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -22,13 +25,15 @@ from scipy.spatial.transform import Rotation
 from torch import Tensor
 
 from goatlab.eval import metrics as M
+from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.fit.losses import MeshRegulariser, Pairs, landmark_loss, nearest_pairs, pair_loss, vertex_normals
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, run_stage
 from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
 from goatlab.fit.rigid import Similarity, umeyama
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError
-from goatlab.io.landmarks import LandmarkSet
+from goatlab.io.landmarks import LandmarkSet, read_landmarks, read_pp
+from goatlab.io.meshes import load_mesh, load_scan
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
 from goatlab.model.goat_model import GoatModel
@@ -90,19 +95,16 @@ class Registration:
     timings_s: dict[str, float]
     measurements: Measurements
 
-    def fit_json(self, source: dict) -> dict:
-        """The ``fit.json`` content of interfaces.md."""
-        return {
-            "format": "goatlab.fit/1",
-            "kind": "registration",
-            **self.params.to_json(),
-            "metrics": self.metrics,
-            "quality": self.quality,
-            "timings_s": self.timings_s,
-            "stages": [dataclasses.asdict(s) for s in self.stages],
-            "measurements": self.measurements.to_json_dict(),
-            "source": source,
-        }
+    def fit_result(self, source: FitSource) -> FitResult:
+        """The ``fit.json`` content (the stage log goes under ``quality["stages"]``)."""
+        p = self.params.to_json()
+        stages = [dataclasses.asdict(s) for s in self.stages]
+        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
+                         source, self.metrics, self.timings_s, self.measurements, {**self.quality, "stages": stages})
+
+    def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
+        """Write the fit folder of interfaces.md (``fit.json`` last)."""
+        return write_fit_dir(out_dir, self.fit_result(source), self.posed_vertices, self.rest_vertices, self.faces)
 
 
 def landmark_targets(landmarks: LandmarkSet, names: Sequence[str], source: str) -> tuple[np.ndarray, np.ndarray]:
@@ -225,7 +227,7 @@ def register_scan(
     model: GoatModel,
     stages: Sequence[Stage] = REGISTRATION_STAGES,
     callback: Callback | None = None,
-    ground_truth: trimesh.Trimesh | None = None,
+    ground_truth: GroundTruth | None = None,
     seed: int = 0,
 ) -> Registration:
     """Fit the model to a scan.
@@ -236,7 +238,7 @@ def register_scan(
         model: the goat model (its shape space decides how far the betas reach).
         stages: the coarse-to-fine schedule.
         callback: ``(stage, iteration, vertices)`` for a live view.
-        ground_truth: the true posed surface when the scan is synthetic (adds ``gt_*`` metrics).
+        ground_truth: the truth when the scan is synthetic (adds ``gt_*`` metrics).
 
     Raises:
         GoatlabInputError: too few landmarks, landmarks not on this scan, implausible size.
@@ -262,7 +264,9 @@ def register_scan(
     posed = out.vertices[0].double().numpy()
     rest = (out.v_shaped[0] * params.scale()[0, 0]).double().numpy()
     t1 = time.perf_counter()
-    metrics = scan_metrics(scan, posed, model.data.f, out.landmarks[0].double().numpy(), targets, weights, ground_truth)
+    metrics = scan_metrics(scan, posed, model.data.f, out.landmarks[0].double().numpy(), targets, weights)
+    if ground_truth is not None:
+        metrics.update(ground_truth.metrics(posed, rest, out.joints[0].double().numpy(), model.data.f))
     measurements = measure_model_mesh(model.data, rest)
     timings["metrics"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
@@ -271,11 +275,9 @@ def register_scan(
 
 
 def scan_metrics(
-    scan: Scan, posed: np.ndarray, faces: np.ndarray, landmarks: np.ndarray, targets: np.ndarray,
-    weights: np.ndarray, ground_truth: trimesh.Trimesh | None = None,
-) -> dict[str, float]:  # fmt: skip
-    """Metrics of interfaces.md (mm), the landmark residual, the scan's coverage and, given the true
-    surface, the same against it (``gt_`` keys)."""
+    scan: Scan, posed: np.ndarray, faces: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, weights: np.ndarray
+) -> dict[str, float]:
+    """Metrics of interfaces.md (mm), the landmark residual (mm) and the scan's coverage (fraction)."""
     mesh = trimesh.Trimesh(posed, faces, process=False)
     d_scan = M.nearest_distances(scan.points, mesh)
     out = {
@@ -286,11 +288,41 @@ def scan_metrics(
     placed = weights > 0
     out["landmark_rms"] = float(np.sqrt((((landmarks - targets)[placed]) ** 2).sum(axis=1).mean()) * 1000)
     out["coverage_20mm"] = float((d_scan < 0.02).mean())
-    if ground_truth is not None:
-        out["gt_scan_to_mesh"] = M.scan_to_mesh(ground_truth, mesh)
-        out["gt_mesh_to_scan"] = M.mesh_to_scan(posed, ground_truth)
-        out["gt_chamfer"] = 0.5 * (out["gt_scan_to_mesh"] + out["gt_mesh_to_scan"])
     return out
+
+
+@dataclasses.dataclass
+class GroundTruth:
+    """What a synthetic scan's ``gt/`` folder knows: the posed surface, and on the model's topology
+    the rest surface and the posed joints."""
+
+    mesh: trimesh.Trimesh
+    rest_vertices: np.ndarray | None = None  # (N, 3) metres
+    joints: np.ndarray | None = None  # (J, 3) metres, posed
+
+    @classmethod
+    def from_dir(cls, gt_dir: str | os.PathLike) -> GroundTruth | None:
+        """``gt/`` of the synthetic layout, or None when there is none."""
+        g = Path(gt_dir)
+        if not (g / "mesh.ply").is_file():
+            return None
+        rest = load_mesh(g / "rest.ply", units="m").vertices if (g / "rest.ply").is_file() else None
+        joints = None
+        if (g / "params.json").is_file():
+            joints = np.asarray(json.loads((g / "params.json").read_text())["joints"], float)
+        return cls(load_mesh(g / "mesh.ply", units="m"), rest, joints)
+
+    def metrics(self, posed: np.ndarray, rest: np.ndarray, joints: np.ndarray, faces: np.ndarray) -> dict[str, float]:
+        """``gt_`` metrics (mm): the three surface distances to the true surface, the rest-shape
+        vertex error and the posed joint error where the truth has them."""
+        mesh = trimesh.Trimesh(posed, faces, process=False)
+        out = {"gt_scan_to_mesh": M.scan_to_mesh(self.mesh, mesh), "gt_mesh_to_scan": M.mesh_to_scan(posed, self.mesh)}
+        out["gt_chamfer"] = 0.5 * (out["gt_scan_to_mesh"] + out["gt_mesh_to_scan"])
+        if self.rest_vertices is not None and self.rest_vertices.shape == rest.shape:
+            out["gt_rest_vertex_error"] = float(np.linalg.norm(self.rest_vertices - rest, axis=1).mean() * 1000)
+        if self.joints is not None and self.joints.shape == joints.shape:
+            out["gt_joint_error"] = float(np.linalg.norm(self.joints - joints, axis=1).mean() * 1000)
+        return out
 
 
 # Quality bands (mm): a registration with larger residuals is not reported as a success.
@@ -311,3 +343,34 @@ def quality(metrics: dict[str, float]) -> dict:
     bad = metrics["chamfer"] > POOR_CHAMFER_MM or metrics["coverage_20mm"] < 0.7
     flag = "failed" if bad else ("poor" if reasons else "good")
     return {"flag": flag, "reasons": reasons}
+
+
+def read_landmark_file(path: str | os.PathLike) -> LandmarkSet:
+    """A ``*.landmarks.json`` or MeshLab ``.pp`` file."""
+    p = Path(path)
+    return read_pp(p) if p.suffix.lower() == ".pp" else read_landmarks(p)
+
+
+def register_files(
+    scan_path: str | os.PathLike,
+    landmarks_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    model: GoatModel | str | os.PathLike | None = None,
+    goat_id: str | None = None,
+    frame_id: str | None = None,
+    units: str | None = None,
+) -> Registration:
+    """Register a scan file with its landmark file and write the fit folder.
+
+    A synthetic scan's ``gt/`` folder beside it adds ground-truth metrics. ``model`` is a loaded
+    model, a model file, or None for the shipped one.
+    """
+    torch.set_num_threads(1)  # one scan per core; batches parallelise over scans
+    if not isinstance(model, GoatModel):
+        model = GoatModel.load(model)
+    scan_path = Path(scan_path)
+    scan = Scan.from_geometry(load_scan(scan_path, units), str(scan_path))
+    truth = GroundTruth.from_dir(scan_path.parent / "gt")
+    reg = register_scan(scan, read_landmark_file(landmarks_path), model, ground_truth=truth)
+    reg.write(out_dir, FitSource(str(scan_path), goat_id, frame_id))
+    return reg

@@ -157,6 +157,22 @@ def load_points(path: str | os.PathLike, units: str | None = None) -> np.ndarray
     return _to_metres(points, units, p)
 
 
+def load_scan(path: str | os.PathLike, units: str | None = None) -> trimesh.Trimesh | np.ndarray:
+    """A scan as a triangle mesh when the file has faces, else its points (N, 3), metres.
+
+    Raises:
+        GoatlabInputError: as :func:`load_mesh` and :func:`load_points`.
+    """
+    p = Path(path)
+    if p.suffix.lower() in MESH_SUFFIXES:
+        try:
+            return load_mesh(p, units)
+        except GoatlabInputError as e:
+            if "no faces" not in str(e):
+                raise
+    return load_points(p, units)
+
+
 def save_mesh(
     path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, keep_previous: bool = True
 ) -> Path:

@@ -7,8 +7,10 @@ components), L (landmarks). Lengths are in metres, angles in radians (axis-angle
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -56,6 +58,16 @@ def transform_mat(rot: Tensor, t: Tensor) -> Tensor:
     return torch.cat([top, bottom], dim=-2)
 
 
+@functools.lru_cache(maxsize=32)
+def _tree_levels(parents: tuple[int, ...]) -> list[tuple[int, Tensor]]:
+    """Joint indices grouped by depth in the tree (roots at depth 0), shallowest first."""
+    depth: list[int] = []
+    for p in parents:
+        depth.append(0 if p < 0 else depth[p] + 1)
+    d = np.asarray(depth)
+    return [(k, torch.as_tensor(np.flatnonzero(d == k))) for k in range(int(d.max()) + 1)]
+
+
 def batch_rigid_transform(
     rot_mats: Tensor, joints: Tensor, parents: Sequence[int] | Tensor
 ) -> tuple[Tensor, Tensor]:
@@ -74,15 +86,15 @@ def batch_rigid_transform(
             j to its posed position (the skinning transforms).
     """
     parents = [int(p) for p in parents]
-    rel_joints = joints.clone()
-    for i, p in enumerate(parents):
-        if p >= 0:
-            rel_joints[:, i] = joints[:, i] - joints[:, p]
+    par = torch.as_tensor([max(p, 0) for p in parents])
+    is_child = torch.as_tensor([p >= 0 for p in parents], dtype=joints.dtype)[None, :, None]
+    rel_joints = joints - is_child * joints[:, par]
     local = transform_mat(rot_mats, rel_joints)
-    chain: list[Tensor] = []
-    for i, p in enumerate(parents):
-        chain.append(local[:, i] if p < 0 else chain[p] @ local[:, i])
-    world = torch.stack(chain, dim=1)
+    # Compose the chain one tree level at a time (all joints of a depth in one batched matmul):
+    # about 10 matmuls for the goat's 41 joints instead of 41, which is what a live fit spends.
+    world = local
+    for _, idx in _tree_levels(tuple(parents))[1:]:
+        world = world.index_copy(1, idx, world[:, par[idx]] @ local[:, idx])
     posed_joints = world[:, :, :3, 3]
     # Remove the rest position: rel = world @ [I, -j_rest; 0, 1].
     offset = (world[:, :, :3, :3] @ joints[..., None])[..., 0]

@@ -10,11 +10,14 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 from torch import Tensor
 
+from goatlab.fit.rigid import Similarity
 from goatlab.fit.stages import Stage
 from goatlab.model.goat_model import GoatModel, GoatOutput
 
@@ -41,6 +44,17 @@ class FitParams:
         z = model.v_template.new_zeros
         return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), z(1, model.num_betas),
                    z(1, model.num_vertices, 3))  # fmt: skip
+
+    @classmethod
+    def from_similarity(cls, model: GoatModel, sim: Similarity) -> FitParams:
+        """The mean goat placed by ``sim`` (model -> output frame; the root rotates about the pelvis joint)."""
+        p = cls.zeros(model)
+        j0 = (model.J_regressor[0] @ model.v_template).double().numpy()
+        t = sim.translation - sim.scale * j0 + sim.scale * sim.rotation @ j0
+        p.orient[:] = torch.as_tensor(Rotation.from_matrix(sim.rotation).as_rotvec(), dtype=p.orient.dtype)
+        p.transl[:] = torch.as_tensor(t, dtype=p.transl.dtype)
+        p.log_scale[:] = float(np.log(sim.scale))
+        return p
 
     def tensors(self) -> dict[str, Tensor]:
         return {"orient": self.orient, "pose": self.pose, "transl": self.transl, "scale": self.log_scale,
@@ -82,21 +96,28 @@ class StageLog:
     terms: dict[str, float]
 
 
-TermsFn = Callable[[GoatOutput, FitParams, Stage, bool], dict[str, Tensor]]
-Callback = Callable[[str, int, np.ndarray], None]
+TermsFn = Callable[[Any, FitParams, Stage, bool], dict[str, Tensor]]
+ForwardFn = Callable[[FitParams, Stage], Any]
+Callback = Callable[[str, int, FitParams], None]
+
+
+def full_forward(model: GoatModel) -> ForwardFn:
+    """The forward pass of a fit on the whole mesh: ``(params, stage) -> GoatOutput``."""
+    return lambda params, stage: params.forward(model, stage.num_betas)
 
 
 def run_stage(
-    model: GoatModel, params: FitParams, stage: Stage, terms_fn: TermsFn, callback: Callback | None = None,
+    forward: ForwardFn, params: FitParams, stage: Stage, terms_fn: TermsFn, callback: Callback | None = None,
     callback_every: int = 10,
 ) -> StageLog:  # fmt: skip
     """Optimise the stage's free parameters in place.
 
     Args:
+        forward: ``(params, stage) -> model output`` (:func:`full_forward`, or a vertex subset's).
         terms_fn: ``(output, params, stage, refresh) -> {term: unweighted loss}``; ``refresh`` asks it to
             recompute its correspondences (every ``stage.match_every`` iterations).
-        callback: called as ``(stage name, iteration, vertices (N, 3))`` every ``callback_every`` steps,
-            for a live view.
+        callback: called as ``(stage name, iteration, params)`` every ``callback_every`` steps, for a
+            live view.
     """
     t0 = time.perf_counter()
     leaves = params.tensors()
@@ -109,13 +130,13 @@ def run_stage(
     loss = torch.zeros(())
     for it in range(1, stage.max_iters + 1):
         opt.zero_grad(set_to_none=True)
-        out = params.forward(model, stage.num_betas)
+        out = forward(params, stage)
         terms = terms_fn(out, params, stage, (it - 1) % stage.match_every == 0)
         loss = sum(stage.weight(k) * v for k, v in terms.items())
         loss.backward()
         opt.step()
         if callback is not None and it % callback_every == 0:
-            callback(stage.name, it, out.vertices[0].detach().cpu().numpy())
+            callback(stage.name, it, params)
         value = float(loss.detach())
         if (it - 1) % stage.match_every == 0:
             continue  # the loss jumps when correspondences change; judge convergence between refreshes

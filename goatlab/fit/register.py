@@ -21,13 +21,12 @@ import open3d as o3d
 import torch
 import trimesh
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 from torch import Tensor
 
 from goatlab.eval import metrics as M
 from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.fit.losses import MeshRegulariser, Pairs, landmark_loss, nearest_pairs, pair_loss, vertex_normals
-from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, run_stage
+from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, full_forward, run_stage
 from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
 from goatlab.fit.rigid import Similarity, umeyama
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
@@ -133,18 +132,6 @@ def initial_alignment(model: GoatModel, targets: np.ndarray, weights: np.ndarray
     return sim
 
 
-def params_from_similarity(model: GoatModel, sim: Similarity) -> FitParams:
-    """Fit parameters placing the mean goat by ``sim`` (the pelvis rotation is about the pelvis joint)."""
-    p = FitParams.zeros(model)
-    j0 = (model.J_regressor[0] @ model.v_template).double().numpy()
-    t = sim.translation - sim.scale * j0 + sim.scale * sim.rotation @ j0
-    dtype = p.orient.dtype
-    p.orient[:] = torch.as_tensor(Rotation.from_matrix(sim.rotation).as_rotvec(), dtype=dtype)
-    p.transl[:] = torch.as_tensor(t, dtype=dtype)
-    p.log_scale[:] = float(np.log(sim.scale))
-    return p
-
-
 class ScanTerms:
     """The registration's terms for one scan (see :mod:`goatlab.fit.stages` for their units)."""
 
@@ -237,7 +224,7 @@ def register_scan(
         landmarks: its clicked landmarks; at least 4 placed, unsure ones count half, occluded none.
         model: the goat model (its shape space decides how far the betas reach).
         stages: the coarse-to-fine schedule.
-        callback: ``(stage, iteration, vertices)`` for a live view.
+        callback: ``(stage, iteration, params)`` for a live view.
         ground_truth: the truth when the scan is synthetic (adds ``gt_*`` metrics).
 
     Raises:
@@ -252,12 +239,13 @@ def register_scan(
             "a landmark file of another scan, or other units"
         )
     sim = initial_alignment(model, targets, weights, scan.source)
-    params = params_from_similarity(model, sim)
+    params = FitParams.from_similarity(model, sim)
     terms = ScanTerms(model, scan, targets, weights, float(np.log(sim.scale)), seed)
     timings = {"setup": time.perf_counter() - t0}
     logs = []
+    forward = full_forward(model)
     for stage in stages:
-        logs.append(run_stage(model, params, stage, terms, callback))
+        logs.append(run_stage(forward, params, stage, terms, callback))
         timings[stage.name] = logs[-1].seconds
     with torch.no_grad():
         out = params.forward(model)

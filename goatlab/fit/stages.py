@@ -14,6 +14,8 @@ PARAMETERS = ("orient", "transl", "scale", "pose", "betas", "displacements")
 TERMS = (
     "landmark", "scan_to_model", "model_to_scan", "scale", "collision", "pose_limits", "pose_l2", "shape",
     "laplacian", "edge", "normal",
+    # single view
+    "depth", "model_to_depth", "depth_normal", "silhouette", "coverage", "keypoints", "ground",
 )  # fmt: skip
 
 

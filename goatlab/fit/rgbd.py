@@ -1,0 +1,480 @@
+"""Single-view RGBD fitting: the goat model fitted to one depth frame, on CPU, without a renderer.
+
+The energy (paper's terms plus what a real sensor needs), all in camera coordinates:
+
+- depth: observed goat points against the model surface that faces the camera (point-to-plane,
+  robust), and visible model vertices against the observed points;
+- silhouette: model vertices that project where the sensor saw background (farther than the model)
+  pay the distance to the mask (a distance transform, sampled bilinearly); the mask's outline pays its
+  distance to the model's projected outline. Pixels hidden by a nearer object (a fence bar) cost
+  nothing, so occluders do not push the goat away;
+- 2D keypoints when given (projected landmarks, confidence-weighted);
+- normals of matched points; the ground plane (no vertex below it, hooves drawn to it);
+- priors: shape (PCA Mahalanobis), joint limits and a pose norm, and leg/udder collisions.
+
+A differentiable renderer is not needed: silhouette and visibility come from the projected
+vertices and the observed depth, about 3 ms a step on a 2,000-vertex subset (:mod:`goatlab.fit.subset`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+import torch
+import trimesh
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from torch import Tensor
+
+from goatlab.capture.cameras import Intrinsics
+from goatlab.capture.frames import RGBDFrame
+from goatlab.eval import metrics as M
+from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
+from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss
+from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, run_stage
+from goatlab.fit.rigid import Similarity
+from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
+from goatlab.fit.stages import Stage
+from goatlab.fit.subset import SubsetGoat, SubsetOutput, spread_vertices
+from goatlab.io.atomic import atomic_write_text
+from goatlab.io.errors import GoatlabInputError
+from goatlab.measure.goat import measure_model_mesh
+from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
+from goatlab.model.goat_model import GoatModel
+
+if TYPE_CHECKING:
+    from goatlab.fit.keypoints2d import Keypoints2D
+
+SUBSET_VERTICES = 2000
+DEPTH_SAMPLES = 1500
+CONTOUR_SAMPLES = 400
+OCCLUDED_M = 0.03  # a vertex this far behind the observed surface is hidden by something in front
+BACKGROUND_M = 0.05  # an observation this far behind a vertex shows background through it
+HOOVES = ("fore_hoof_l", "fore_hoof_r", "hind_hoof_l", "hind_hoof_r")
+
+
+@dataclasses.dataclass
+class GroundPlane:
+    """``height(x) = normal . x + offset`` (metres, camera frame; the normal points up)."""
+
+    normal: np.ndarray  # (3,)
+    offset: float
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.offset
+
+
+@dataclasses.dataclass
+class Observation:
+    """One frame prepared for fitting (camera frame, metres)."""
+
+    intrinsics: Intrinsics
+    depth: np.ndarray  # (H, W) metres, NaN = no reading
+    mask: np.ndarray  # (H, W) bool, the goat
+    points: np.ndarray  # (P, 3) the goat's observed points
+    normals: np.ndarray  # (P, 3) their unit normals, facing the camera
+    ground: GroundPlane
+    keypoints: Keypoints2D | None = None
+    outside: np.ndarray = dataclasses.field(init=False)  # (H, W) pixels from each pixel to the mask
+    contour: np.ndarray = dataclasses.field(init=False)  # (C, 2) (u, v) pixels of the mask's outline
+    contour_depth: np.ndarray = dataclasses.field(init=False)  # (C,) metres
+
+    def __post_init__(self) -> None:
+        m = self.mask.astype(np.uint8)
+        self.outside = cv2.distanceTransform(1 - m, cv2.DIST_L2, 5).astype(np.float32)
+        contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        c = np.concatenate([x[:, 0] for x in contours]) if contours else np.zeros((0, 2), int)
+        d = self.depth[c[:, 1], c[:, 0]] if len(c) else np.zeros(0)
+        ok = np.isfinite(d)
+        self.contour, self.contour_depth = c[ok].astype(float), d[ok]
+
+
+def observation(
+    frame: RGBDFrame, mask: np.ndarray, ground: GroundPlane, keypoints: Keypoints2D | None = None
+) -> Observation:
+    """The goat's points and normals from a frame and its goat mask (H, W)."""
+    depth = frame.depth_m
+    xyz = frame.intrinsics.unproject(np.nan_to_num(depth, nan=0.0))
+    normals = depth_normals(xyz)
+    keep = mask & np.isfinite(xyz).all(axis=2) & np.isfinite(normals).all(axis=2)
+    if keep.sum() < 200:
+        raise GoatlabInputError(f"the goat shows only {int(keep.sum())} depth pixels: too few to fit")
+    return Observation(frame.intrinsics, depth, mask & np.isfinite(depth), xyz[keep], normals[keep], ground, keypoints)
+
+
+def depth_normals(xyz: np.ndarray) -> np.ndarray:
+    """(H, W, 3) unit normals of an organised point image (H, W, 3), facing the camera; NaN at gaps."""
+    dx = np.full_like(xyz, np.nan)
+    dy = np.full_like(xyz, np.nan)
+    dx[:, 1:-1] = xyz[:, 2:] - xyz[:, :-2]
+    dy[1:-1] = xyz[2:] - xyz[:-2]
+    n = np.cross(dx, dy)
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    flip = (n * xyz).sum(axis=2) > 0
+    n[flip] *= -1
+    return n
+
+
+class FrameTerms:
+    """The single-view terms for one observation (units as :mod:`goatlab.fit.stages`)."""
+
+    def __init__(self, goat: SubsetGoat, obs: Observation, seed: int = 0) -> None:
+        self.goat, self.obs = goat, obs
+        model = goat.model
+        dtype = model.v_template.dtype
+        self.dtype = dtype
+        self.rng = np.random.default_rng(seed)
+        self.tree = cKDTree(obs.points)
+        k = obs.intrinsics
+        self.f = torch.tensor([k.fx, k.fy], dtype=dtype)
+        self.c = torch.tensor([k.cx, k.cy], dtype=dtype)
+        h, w = obs.depth.shape
+        self.size = torch.tensor([w - 1, h - 1], dtype=dtype)
+        self.outside = torch.as_tensor(obs.outside, dtype=dtype)[None, None]
+        self.depth = np.nan_to_num(obs.depth, nan=0.0)
+        self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
+        lo, hi = joint_limits(model.joint_names)
+        self.lower, self.upper = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
+        d = model.data
+        full = CollisionModel.build(d.v_template, d.J_regressor @ d.v_template, d.weights, d.parents, model.joint_names)
+        local = {int(v): i for i, v in enumerate(goat.vertex_ids)}
+        full.vertex_ids = [np.array([local[int(v)] for v in ids if int(v) in local], dtype=np.int64)
+                           for ids in full.vertex_ids]  # fmt: skip
+        self.collision = full
+        self.hooves = [model.landmark_names.index(n) for n in HOOVES]
+        if obs.keypoints is not None:
+            kp = obs.keypoints
+            idx = {n: i for i, n in enumerate(kp.names)}
+            self.kp_model = [model.landmark_names.index(n) for n in kp.names if n in model.landmark_names]
+            self.kp_uv = torch.as_tensor(np.array([kp.uv[idx[model.landmark_names[i]]] for i in self.kp_model]), dtype=dtype)
+            self.kp_conf = torch.as_tensor(np.array([kp.confidence[idx[model.landmark_names[i]]] for i in self.kp_model]), dtype=dtype)
+        self.s2m: Pairs | None = None
+        self.m2s: Pairs | None = None
+        self.contour_pairs: tuple[np.ndarray, Tensor, Tensor] | None = None
+        self.background: Tensor | None = None
+
+    def project(self, v: Tensor) -> Tensor:
+        """(n, 3) camera points -> (n, 2) pixels."""
+        return v[:, :2] / v[:, 2:3].clamp_min(0.1) * self.f + self.c
+
+    def refresh(self, out: SubsetOutput, stage: Stage) -> None:
+        """Visibility, correspondences and contour pairs for the current pose."""
+        v = out.vertices[0].detach().numpy().astype(float)
+        n = out.normals[0].detach().numpy().astype(float)
+        uv = self.project(out.vertices[0].detach()).numpy()
+        h, w = self.depth.shape
+        ui = np.clip(np.round(uv[:, 0]).astype(int), 0, w - 1)
+        vi = np.clip(np.round(uv[:, 1]).astype(int), 0, h - 1)
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+        d_obs = np.where(inside, self.depth[vi, ui], 0.0)
+        facing = (n * v).sum(axis=1) < 0
+        occluded = (d_obs > 0) & (d_obs < v[:, 2] - OCCLUDED_M)
+        visible = facing & ~occluded & inside
+        # Vertices over pixels where the sensor saw something farther: background shows through.
+        self.background = torch.as_tensor(inside & (d_obs > v[:, 2] + BACKGROUND_M) & ~self.obs.mask[vi, ui],
+                                          dtype=self.dtype)  # fmt: skip
+        dtype = self.dtype
+        vis = np.flatnonzero(visible)
+        if len(vis) >= 10:
+            qi, ti = nearest_pairs(v[vis], n[vis], self.tree, self.obs.normals, stage.max_distance)
+            self.m2s = Pairs.of(vis[qi], self.obs.points[ti], self.obs.normals[ti], dtype)
+            sample = self.rng.choice(len(self.obs.points), size=min(DEPTH_SAMPLES, len(self.obs.points)), replace=False)
+            qi, ti = nearest_pairs(self.obs.points[sample], self.obs.normals[sample], cKDTree(v[vis]), n[vis],
+                                   stage.max_distance)  # fmt: skip
+            self.s2m = Pairs.of(vis[ti], self.obs.points[sample[qi]], self.obs.normals[sample[qi]], dtype)
+        else:
+            self.m2s = self.s2m = Pairs.of(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), dtype)
+        # The mask's outline against the model's outline (visible vertices seen edge-on).
+        view = v / np.linalg.norm(v, axis=1, keepdims=True)
+        rim = np.flatnonzero(facing & inside & (np.abs((n * view).sum(axis=1)) < 0.35))
+        c = self.obs.contour
+        if len(rim) >= 10 and len(c):
+            pick = self.rng.choice(len(c), size=min(CONTOUR_SAMPLES, len(c)), replace=False)
+            _, nearest = cKDTree(uv[rim]).query(c[pick], workers=1)
+            self.contour_pairs = (rim[nearest], torch.as_tensor(c[pick], dtype=dtype),
+                                  torch.as_tensor(self.obs.contour_depth[pick], dtype=dtype))  # fmt: skip
+        else:
+            self.contour_pairs = None
+
+    def __call__(self, out: SubsetOutput, params: FitParams, stage: Stage, refresh: bool) -> dict[str, Tensor]:
+        if refresh or self.s2m is None:
+            self.refresh(out, stage)
+        v = out.vertices[0]
+        w = stage.weight
+        terms: dict[str, Tensor] = {}
+        terms["depth"] = pair_loss(v, self.s2m, stage.sigma) / UNIT**2
+        terms["model_to_depth"] = pair_loss(v, self.m2s, stage.sigma) / UNIT**2
+        if w("depth_normal") and len(self.s2m.vertex):
+            nm = out.normals[0][torch.as_tensor(self.s2m.vertex)]
+            terms["depth_normal"] = (1 - (nm * self.s2m.normal).sum(dim=1)).mean()
+        uv = self.project(v)
+        if w("silhouette"):
+            grid = (uv / self.size * 2 - 1)[None, None]  # (1, 1, n, 2) in [-1, 1]
+            dist_px = torch.nn.functional.grid_sample(self.outside, grid, align_corners=True)[0, 0, 0]
+            dist_m = dist_px * v[:, 2] / self.f.mean()
+            terms["silhouette"] = (self.background * dist_m**2).sum() / self.background.sum().clamp_min(1) / UNIT**2
+        if w("coverage") and self.contour_pairs is not None:
+            ids, target, z = self.contour_pairs
+            r_m = (uv[torch.as_tensor(ids)] - target).norm(dim=1) * z / self.f.mean()
+            terms["coverage"] = geman_mcclure(r_m**2, stage.sigma).mean() / UNIT**2
+        if w("keypoints") and self.obs.keypoints is not None and len(self.kp_model):
+            lm = out.landmarks[0][self.kp_model]
+            r_m = (self.project(lm) - self.kp_uv).norm(dim=1) * lm[:, 2] / self.f.mean()
+            terms["keypoints"] = (self.kp_conf * geman_mcclure(r_m**2, 2 * stage.sigma)).sum() / self.kp_conf.sum().clamp_min(1e-6) / UNIT**2
+        if w("ground"):
+            h = v @ self.n_up + float(self.obs.ground.offset)
+            hooves = out.landmarks[0][self.hooves] @ self.n_up + float(self.obs.ground.offset)
+            terms["ground"] = ((torch.relu(-h) ** 2).mean() + geman_mcclure(hooves**2, 0.03).mean()) / UNIT**2
+        if w("collision"):
+            terms["collision"] = self.collision.loss(out.vertices, out.joints) / UNIT**2
+        pose = params.full_pose()
+        terms["pose_limits"] = joint_limit_loss(pose, self.lower, self.upper)
+        terms["pose_l2"] = pose_l2(pose)
+        terms["shape"] = shape_prior(params.betas)
+        return terms
+
+
+def subset_forward(goat: SubsetGoat):
+    """``(params, stage) -> SubsetOutput`` for :func:`goatlab.fit.optimise.run_stage`."""
+
+    def forward(params: FitParams, stage: Stage) -> SubsetOutput:
+        k = goat.model.num_betas if stage.num_betas is None else stage.num_betas
+        return goat(params.betas[:, :k], params.full_pose(), params.transl, params.scale())
+
+    return forward
+
+
+# Cold fit: place (both head directions are tried), then pose, then shape. Tracking: one short stage
+# warm-started from the previous frame. Weights tuned on synthetic frames (benchmarks/bench_rgbd.py);
+# the paper's single-view weights (silhouette 0.1, keypoints 0.02, depth 0.002, normal 0.002,
+# regularisation 0.01) are relative to its own units and renderer.
+_DATA = {"depth": 1.0, "model_to_depth": 1.0, "depth_normal": 0.2, "silhouette": 1.0, "coverage": 0.5,
+         "keypoints": 0.5, "ground": 1.0, "collision": 10.0, "pose_limits": 100.0}  # fmt: skip
+RGBD_STAGES: tuple[Stage, ...] = (
+    Stage("place", ("orient", "transl", "scale"), {**_DATA, "pose_l2": 1.0, "shape": 0.1},
+          lr=0.03, max_iters=40, patience=8, match_every=5, max_distance=0.25, sigma=0.05, num_betas=0),
+    Stage("pose", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.5, "shape": 0.1},
+          lr=0.015, max_iters=80, patience=10, match_every=5, max_distance=0.1, sigma=0.03, num_betas=4),
+    Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.05},
+          lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
+)  # fmt: skip
+TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.05},
+                    lr=0.006, max_iters=15, patience=5, match_every=5, max_distance=0.05, sigma=0.015)  # fmt: skip
+
+
+def initial_params(model: GoatModel, obs: Observation, head_sign: float) -> FitParams:
+    """The mean goat standing on the ground plane along the points' main horizontal axis.
+
+    ``head_sign`` picks which end of that axis the head is at (both are tried). The body centre is
+    put half a body width behind the seen surface, away from the camera.
+    """
+    up = obs.ground.normal
+    pts = obs.points
+    flat = pts - np.outer(obs.ground.height(pts), up)
+    centred = flat - flat.mean(axis=0)
+    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    axis = axis - (axis @ up) * up
+    x = head_sign * axis / np.linalg.norm(axis)
+    y = np.cross(up, x)
+    rot = np.stack([x, y, up], axis=1)  # model -> camera
+    v = model.data.v_template.astype(float)
+    along = centred @ x
+    seen = np.percentile(along, 99) - np.percentile(along, 1)
+    scale = float(np.clip(seen / np.ptp(v[:, 0]), 0.8, 1.2))
+    away = np.sign(flat.mean(axis=0) @ y) * y  # horizontal, lateral, away from the camera
+    target = flat.mean(axis=0) + 0.5 * 0.22 * scale * away
+    anchor = np.array([0.5 * (v[:, 0].min() + v[:, 0].max()), 0.0, v[:, 2].min()])
+    return FitParams.from_similarity(model, Similarity(rot, target - scale * rot @ anchor, scale))
+
+
+@dataclasses.dataclass
+class RGBDFit:
+    """A single-view fit (metres; ``posed_vertices`` in the camera frame)."""
+
+    params: FitParams
+    posed_vertices: np.ndarray  # (N, 3)
+    rest_vertices: np.ndarray  # (N, 3) canonical rest pose, scale applied
+    faces: np.ndarray  # (F, 3)
+    ground: GroundPlane
+    stages: list[StageLog]
+    metrics: dict[str, float]
+    quality: dict
+    timings_s: dict[str, float]
+    measurements: Measurements
+    std: dict[str, float]  # per-measure posterior standard deviation, mm
+
+    def fit_result(self, source: FitSource) -> FitResult:
+        """The ``fit.json`` content; the measurements carry their ``std``, the quality the stage log
+        and the ground plane."""
+        p = self.params.to_json()
+        extra = {"stages": [dataclasses.asdict(s) for s in self.stages],
+                 "ground": {"normal": self.ground.normal.tolist(), "offset": self.ground.offset}}  # fmt: skip
+        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
+                         source, self.metrics, self.timings_s, self.measurements, {**self.quality, **extra})  # fmt: skip
+
+    def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
+        """Write the fit folder; ``measurements.json`` beside it holds the measures with their ``std``."""
+        out = write_fit_dir(out_dir, self.fit_result(source), self.posed_vertices, self.rest_vertices, self.faces)
+        data = {**self.measurements.to_json_dict(), "std": self.std}
+        atomic_write_text(out / "measurements.json", json.dumps(data, indent=1) + "\n")
+        return out
+
+
+class FrameFitter:
+    """Fits frames with one model: holds the vertex subset and the measurement Jacobian, so a sequence
+    pays for them once."""
+
+    def __init__(self, model: GoatModel, stages: Sequence[Stage] = RGBD_STAGES, track: Stage = TRACK_STAGE,
+                 subset_vertices: int = SUBSET_VERTICES) -> None:  # fmt: skip
+        self.model = model
+        self.goat = SubsetGoat(model, spread_vertices(model, subset_vertices))
+        self.forward = subset_forward(self.goat)
+        self.stages, self.track = tuple(stages), track
+        self._dm: np.ndarray | None = None
+
+    def fit(self, obs: Observation, init: FitParams | None = None, callback: Callback | None = None) -> RGBDFit:
+        """Cold fit (``init`` None: both head directions tried) or a warm-started tracking step."""
+        t0 = time.perf_counter()
+        terms = FrameTerms(self.goat, obs)
+        timings: dict[str, float] = {}
+        if init is None:
+            first, *rest = self.stages
+            tries = []
+            for sign in (1.0, -1.0):
+                p = initial_params(self.model, obs, sign)
+                terms.s2m = None
+                tries.append((run_stage(self.forward, p, first, terms, callback), p))
+            log, params = min(tries, key=lambda t: t[0].loss)
+            logs = [log]
+            timings[first.name] = sum(t[0].seconds for t in tries)
+            terms.s2m = None
+            for stage in rest:
+                logs.append(run_stage(self.forward, params, stage, terms, callback))
+                timings[stage.name] = logs[-1].seconds
+        else:
+            params = init.copy()
+            logs = [run_stage(self.forward, params, self.track, terms, callback)]
+            timings[self.track.name] = logs[0].seconds
+        t1 = time.perf_counter()
+        with torch.no_grad():
+            out = params.forward(self.model)
+        posed = out.vertices[0].double().numpy()
+        rest_v = (out.v_shaped[0] * params.scale()[0, 0]).double().numpy()
+        measurements = measure_model_mesh(self.model.data, rest_v)
+        std = self.measurement_std(params, terms, logs[-1].name)
+        metrics = frame_metrics(obs, posed, self.model.data.f)
+        timings["metrics"] = time.perf_counter() - t1
+        timings["total"] = time.perf_counter() - t0
+        return RGBDFit(params, posed, rest_v, np.asarray(self.model.data.f), obs.ground, logs, metrics,
+                       frame_quality(metrics), timings, measurements, std)  # fmt: skip
+
+    def measurement_jacobian(self) -> np.ndarray:
+        """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat (nearly linear)."""
+        if self._dm is None:
+            d = self.model.data
+            base = d.v_template.astype(float)
+            m0 = _measure_vector(d, base)
+            cols = [(_measure_vector(d, base + 0.1 * d.shapedirs[:, :, k]) - m0) / 0.1 for k in range(d.num_betas)]
+            cols.append((_measure_vector(d, base * np.exp(0.01)) - m0) / 0.01)
+            self._dm = np.stack(cols, axis=1)
+        return self._dm
+
+    def measurement_std(self, params: FitParams, terms: FrameTerms, stage_name: str) -> dict[str, float]:
+        """Posterior std (mm) of each measure: Laplace approximation over (betas, log scale) given
+        the depth residuals (their own RMS as the noise) and the N(0, 1) shape prior."""
+        pairs = terms.s2m
+        k = self.model.num_betas
+        if pairs is None or len(pairs.vertex) < 20:
+            return {key: float("nan") for key in MEASUREMENT_KEYS}
+        pose, transl = params.full_pose().detach(), params.transl.detach()
+        ids = torch.as_tensor(pairs.vertex)
+
+        def residuals(theta: Tensor) -> Tensor:
+            out = self.goat(theta[None, :k], pose, transl, theta[k:].exp()[None])
+            return ((out.vertices[0][ids] - pairs.target) * pairs.normal).sum(dim=1)
+
+        theta = torch.cat([params.betas[0], params.log_scale[0]]).detach()
+        jac = torch.autograd.functional.jacobian(residuals, theta, vectorize=True, strategy="forward-mode")
+        jac = jac.double().numpy()  # (P, K + 1)
+        r = residuals(theta).detach().double().numpy()
+        noise = max(float(np.sqrt((r**2).mean())), 1e-3)
+        prior = np.diag(np.r_[np.ones(k), np.full(1, 1 / 0.05**2)])
+        cov = np.linalg.inv(jac.T @ jac / noise**2 + prior)
+        dm = self.measurement_jacobian()
+        var = np.einsum("mi,ij,mj->m", dm, cov, dm)
+        return {key: float(np.sqrt(v)) for key, v in zip(MEASUREMENT_KEYS, var)}
+
+
+def _measure_vector(model_data, vertices: np.ndarray) -> np.ndarray:
+    m = measure_model_mesh(model_data, vertices)
+    return np.array([getattr(m, key) for key in MEASUREMENT_KEYS])
+
+
+def visible_vertices(obs: Observation, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(N,) bool: facing the camera, inside the image and not behind the observed surface."""
+    k = obs.intrinsics
+    uv = k.project(vertices)
+    h, w = obs.depth.shape
+    inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    ui = np.clip(np.round(np.nan_to_num(uv[:, 0])).astype(int), 0, w - 1)
+    vi = np.clip(np.round(np.nan_to_num(uv[:, 1])).astype(int), 0, h - 1)
+    d = np.nan_to_num(obs.depth[vi, ui], nan=0.0)
+    occluded = (d > 0) & (d < vertices[:, 2] - OCCLUDED_M)
+    return inside & ((normals * vertices).sum(axis=1) < 0) & ~occluded
+
+
+def frame_metrics(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> dict[str, float]:
+    """interfaces.md's metrics for a single view (mm): observed points to the fitted surface, the
+    visible fitted vertices to the observed points, their mean; plus the silhouette IoU."""
+    mesh = trimesh.Trimesh(posed, faces, process=False)
+    vis = visible_vertices(obs, posed, np.asarray(mesh.vertex_normals))
+    out = {"scan_to_mesh": M.scan_to_mesh(obs.points, mesh),
+           "mesh_to_scan": M.mesh_to_scan(posed[vis], obs.points) if vis.any() else float("inf")}  # fmt: skip
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    out["silhouette_iou"] = silhouette_iou(obs, posed, faces)
+    out["visible_vertices"] = int(vis.sum())
+    return out
+
+
+def silhouette_iou(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> float:
+    """IoU of the fitted mesh's projection with the goat mask, over the pixels where the sensor saw
+    the goat or what is behind it (pixels without a reading, or hidden by a nearer object, left out)."""
+    h, w = obs.depth.shape
+    uv = obs.intrinsics.project(posed)
+    tri = np.round(uv[faces] * 4).astype(np.int32)  # 2 fractional bits for cv2's sub-pixel fill
+    ok = np.isfinite(uv[faces]).all(axis=(1, 2))
+    image = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(image, list(tri[ok]), 1, lineType=cv2.LINE_8, shift=2)
+    model = image.astype(bool)
+    # The model's nearest depth per pixel, splatted from its vertices and spread over the gaps.
+    zbuf = np.full((h, w), np.inf)
+    inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    np.minimum.at(zbuf, (uv[inside, 1].astype(int), uv[inside, 0].astype(int)), posed[inside, 2])
+    zbuf = ndimage.minimum_filter(zbuf, size=7)
+    seen = np.isfinite(obs.depth) & ~(model & (obs.depth < zbuf - OCCLUDED_M) & ~obs.mask)
+    inter = (model & obs.mask & seen).sum()
+    union = ((model | obs.mask) & seen).sum()
+    return float(inter / max(union, 1))
+
+
+# Quality bands for one frame: a fit outside them is not reported as a measurement to trust.
+GOOD_FRAME_CHAMFER_MM, GOOD_FRAME_IOU = 15.0, 0.75
+
+
+def frame_quality(metrics: dict[str, float]) -> dict:
+    """``{"flag": "good" | "poor" | "failed", "reasons": [...]}`` from the residuals."""
+    reasons = []
+    if metrics["chamfer"] > GOOD_FRAME_CHAMFER_MM:
+        reasons.append(f"chamfer {metrics['chamfer']:.1f} mm > {GOOD_FRAME_CHAMFER_MM:.0f}")
+    if metrics["silhouette_iou"] < GOOD_FRAME_IOU:
+        reasons.append(f"silhouette IoU {metrics['silhouette_iou']:.2f} < {GOOD_FRAME_IOU}")
+    bad = metrics["chamfer"] > 2 * GOOD_FRAME_CHAMFER_MM or metrics["silhouette_iou"] < 0.5
+    return {"flag": "failed" if bad else ("poor" if reasons else "good"), "reasons": reasons}

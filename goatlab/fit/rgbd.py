@@ -36,9 +36,11 @@ from torch import Tensor
 
 from goatlab.capture.cameras import Intrinsics
 from goatlab.capture.frames import RGBDFrame
+from goatlab.capture.ground import GroundPlane, fit_ground_plane
+from goatlab.capture.segment import segment_goat
 from goatlab.eval import metrics as M
 from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
-from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss
+from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss, vertex_normals
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, run_stage
 from goatlab.fit.rigid import Similarity
 from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
@@ -59,17 +61,7 @@ CONTOUR_SAMPLES = 400
 OCCLUDED_M = 0.03  # a vertex this far behind the observed surface is hidden by something in front
 BACKGROUND_M = 0.05  # an observation this far behind a vertex shows background through it
 HOOVES = ("fore_hoof_l", "fore_hoof_r", "hind_hoof_l", "hind_hoof_r")
-
-
-@dataclasses.dataclass
-class GroundPlane:
-    """``height(x) = normal . x + offset`` (metres, camera frame; the normal points up)."""
-
-    normal: np.ndarray  # (3,)
-    offset: float
-
-    def height(self, points: np.ndarray) -> np.ndarray:
-        return points @ self.normal + self.offset
+SOLE_M = 0.006  # vertices this close to a hoof's lowest point in the rest pose form its sole
 
 
 @dataclasses.dataclass
@@ -108,6 +100,23 @@ def observation(
     if keep.sum() < 200:
         raise GoatlabInputError(f"the goat shows only {int(keep.sum())} depth pixels: too few to fit")
     return Observation(frame.intrinsics, depth, mask & np.isfinite(depth), xyz[keep], normals[keep], ground, keypoints)
+
+
+def observe(frame: RGBDFrame, keypoints: Keypoints2D | None = None) -> Observation:
+    """Find the goat and the floor in a frame (the frame's mask when it has one) and prepare it.
+
+    Raises:
+        GoatlabInputError (its subclasses in :mod:`goatlab.capture.segment`): no depth, wrong
+            intrinsics, no floor, no goat in view, a person in view.
+    """
+    if frame.mask is None:
+        seg = segment_goat(frame.depth, frame.intrinsics)
+        mask, ground = seg.mask, seg.ground
+    else:
+        xyz = frame.intrinsics.unproject(frame.depth * 1e-3)
+        mask = frame.mask
+        ground = fit_ground_plane(xyz[(frame.depth > 0) & ~mask])
+    return observation(frame, mask, ground, keypoints)
 
 
 def depth_normals(xyz: np.ndarray) -> np.ndarray:
@@ -149,7 +158,7 @@ class FrameTerms:
         full.vertex_ids = [np.array([local[int(v)] for v in ids if int(v) in local], dtype=np.int64)
                            for ids in full.vertex_ids]  # fmt: skip
         self.collision = full
-        self.hooves = [model.landmark_names.index(n) for n in HOOVES]
+        self.soles = sole_vertices(goat)
         if obs.keypoints is not None:
             kp = obs.keypoints
             idx = {n: i for i, n in enumerate(kp.names)}
@@ -231,8 +240,8 @@ class FrameTerms:
             terms["keypoints"] = (self.kp_conf * geman_mcclure(r_m**2, 2 * stage.sigma)).sum() / self.kp_conf.sum().clamp_min(1e-6) / UNIT**2
         if w("ground"):
             h = v @ self.n_up + float(self.obs.ground.offset)
-            hooves = out.landmarks[0][self.hooves] @ self.n_up + float(self.obs.ground.offset)
-            terms["ground"] = ((torch.relu(-h) ** 2).mean() + geman_mcclure(hooves**2, 0.03).mean()) / UNIT**2
+            soles = torch.stack([h[ids].mean() for ids in self.soles])
+            terms["ground"] = ((torch.relu(-h) ** 2).mean() + geman_mcclure(soles**2, 0.03).mean()) / UNIT**2
         if w("collision"):
             terms["collision"] = self.collision.loss(out.vertices, out.joints) / UNIT**2
         pose = params.full_pose()
@@ -240,6 +249,18 @@ class FrameTerms:
         terms["pose_l2"] = pose_l2(pose)
         terms["shape"] = shape_prior(params.betas)
         return terms
+
+
+def sole_vertices(goat: SubsetGoat) -> list[np.ndarray]:
+    """Per hoof joint of :data:`HOOVES`, the subset vertices of its sole (lowest in the rest pose)."""
+    names = goat.model.joint_names
+    dominant = goat.weights.argmax(dim=1).numpy()
+    z = goat.v_template[:, 2].numpy()
+    out = []
+    for name in HOOVES:
+        ids = np.flatnonzero(dominant == names.index(name))
+        out.append(ids[z[ids] <= z[ids].min() + SOLE_M])
+    return out
 
 
 def subset_forward(goat: SubsetGoat):
@@ -252,7 +273,7 @@ def subset_forward(goat: SubsetGoat):
     return forward
 
 
-# Cold fit: place (both head directions are tried), then pose, then shape. Tracking: one short stage
+# Cold fit: place (eight headings are tried), then pose, then shape. Tracking: one short stage
 # warm-started from the previous frame. Weights tuned on synthetic frames (benchmarks/bench_rgbd.py);
 # the paper's single-view weights (silhouette 0.1, keypoints 0.02, depth 0.002, normal 0.002,
 # regularisation 0.01) are relative to its own units and renderer.
@@ -260,7 +281,7 @@ _DATA = {"depth": 1.0, "model_to_depth": 1.0, "depth_normal": 0.2, "silhouette":
          "keypoints": 0.5, "ground": 1.0, "collision": 10.0, "pose_limits": 100.0}  # fmt: skip
 RGBD_STAGES: tuple[Stage, ...] = (
     Stage("place", ("orient", "transl", "scale"), {**_DATA, "pose_l2": 1.0, "shape": 0.1},
-          lr=0.03, max_iters=40, patience=8, match_every=5, max_distance=0.25, sigma=0.05, num_betas=0),
+          lr=0.03, max_iters=25, patience=8, match_every=5, max_distance=0.25, sigma=0.05, num_betas=0),
     Stage("pose", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.5, "shape": 0.1},
           lr=0.015, max_iters=80, patience=10, match_every=5, max_distance=0.1, sigma=0.03, num_betas=4),
     Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.05},
@@ -270,29 +291,29 @@ TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**
                     lr=0.006, max_iters=15, patience=5, match_every=5, max_distance=0.05, sigma=0.015)  # fmt: skip
 
 
-def initial_params(model: GoatModel, obs: Observation, head_sign: float) -> FitParams:
-    """The mean goat standing on the ground plane along the points' main horizontal axis.
+HEADINGS_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)  # tried about the points' main axis
 
-    ``head_sign`` picks which end of that axis the head is at (both are tried). The body centre is
-    put half a body width behind the seen surface, away from the camera.
-    """
+
+def initial_params(model: GoatModel, obs: Observation, heading_deg: float) -> FitParams:
+    """The mean goat standing on the ground plane, turned ``heading_deg`` from the points' main
+    horizontal axis (the cold fit tries :data:`HEADINGS_DEG` and keeps the best), its body centre
+    half a body width behind the seen surface's centre, away from the camera."""
     up = obs.ground.normal
     pts = obs.points
     flat = pts - np.outer(obs.ground.height(pts), up)
     centred = flat - flat.mean(axis=0)
     axis = np.linalg.svd(centred, full_matrices=False)[2][0]
     axis = axis - (axis @ up) * up
-    x = head_sign * axis / np.linalg.norm(axis)
+    axis /= np.linalg.norm(axis)
+    a = np.radians(heading_deg)
+    x = np.cos(a) * axis + np.sin(a) * np.cross(up, axis)
     y = np.cross(up, x)
     rot = np.stack([x, y, up], axis=1)  # model -> camera
     v = model.data.v_template.astype(float)
-    along = centred @ x
-    seen = np.percentile(along, 99) - np.percentile(along, 1)
-    scale = float(np.clip(seen / np.ptp(v[:, 0]), 0.8, 1.2))
-    away = np.sign(flat.mean(axis=0) @ y) * y  # horizontal, lateral, away from the camera
-    target = flat.mean(axis=0) + 0.5 * 0.22 * scale * away
+    toward = flat.mean(axis=0) - (flat.mean(axis=0) @ up) * up  # horizontal, camera -> goat
+    target = flat.mean(axis=0) + 0.11 * toward / max(np.linalg.norm(toward), 1e-9)
     anchor = np.array([0.5 * (v[:, 0].min() + v[:, 0].max()), 0.0, v[:, 2].min()])
-    return FitParams.from_similarity(model, Similarity(rot, target - scale * rot @ anchor, scale))
+    return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0))
 
 
 @dataclasses.dataclass
@@ -316,7 +337,7 @@ class RGBDFit:
         and the ground plane."""
         p = self.params.to_json()
         extra = {"stages": [dataclasses.asdict(s) for s in self.stages],
-                 "ground": {"normal": self.ground.normal.tolist(), "offset": self.ground.offset}}  # fmt: skip
+                 "ground": {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)}}  # fmt: skip
         return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
                          source, self.metrics, self.timings_s, self.measurements, {**self.quality, **extra})  # fmt: skip
 
@@ -340,16 +361,23 @@ class FrameFitter:
         self.stages, self.track = tuple(stages), track
         self._dm: np.ndarray | None = None
 
-    def fit(self, obs: Observation, init: FitParams | None = None, callback: Callback | None = None) -> RGBDFit:
-        """Cold fit (``init`` None: both head directions tried) or a warm-started tracking step."""
+    def fit(
+        self, obs: Observation, init: FitParams | None = None, callback: Callback | None = None, quick: bool | None = None
+    ) -> RGBDFit:
+        """Cold fit (``init`` None: eight headings tried) or a warm-started tracking step.
+
+        ``quick`` (default: for warm starts) takes the metrics from vertex KD-trees instead of exact
+        surface distances and skips the silhouette IoU and the posterior std: about 100 ms less.
+        """
+        quick = init is not None if quick is None else quick
         t0 = time.perf_counter()
         terms = FrameTerms(self.goat, obs)
         timings: dict[str, float] = {}
         if init is None:
             first, *rest = self.stages
             tries = []
-            for sign in (1.0, -1.0):
-                p = initial_params(self.model, obs, sign)
+            for heading in HEADINGS_DEG:
+                p = initial_params(self.model, obs, heading)
                 terms.s2m = None
                 tries.append((run_stage(self.forward, p, first, terms, callback), p))
             log, params = min(tries, key=lambda t: t[0].loss)
@@ -369,8 +397,13 @@ class FrameFitter:
         posed = out.vertices[0].double().numpy()
         rest_v = (out.v_shaped[0] * params.scale()[0, 0]).double().numpy()
         measurements = measure_model_mesh(self.model.data, rest_v)
-        std = self.measurement_std(params, terms, logs[-1].name)
-        metrics = frame_metrics(obs, posed, self.model.data.f)
+        if quick:
+            std = {key: float("nan") for key in MEASUREMENT_KEYS}
+            normals = vertex_normals(out.vertices[0], self.model.faces).double().numpy()
+            metrics = quick_frame_metrics(obs, posed, normals, terms.tree)
+        else:
+            std = self.measurement_std(params, terms)
+            metrics = frame_metrics(obs, posed, self.model.data.f)
         timings["metrics"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
         return RGBDFit(params, posed, rest_v, np.asarray(self.model.data.f), obs.ground, logs, metrics,
@@ -387,7 +420,7 @@ class FrameFitter:
             self._dm = np.stack(cols, axis=1)
         return self._dm
 
-    def measurement_std(self, params: FitParams, terms: FrameTerms, stage_name: str) -> dict[str, float]:
+    def measurement_std(self, params: FitParams, terms: FrameTerms) -> dict[str, float]:
         """Posterior std (mm) of each measure: Laplace approximation over (betas, log scale) given
         the depth residuals (their own RMS as the noise) and the N(0, 1) shape prior."""
         pairs = terms.s2m
@@ -444,6 +477,18 @@ def frame_metrics(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> dic
     return out
 
 
+def quick_frame_metrics(obs: Observation, posed: np.ndarray, normals: np.ndarray, obs_tree: cKDTree) -> dict[str, float]:
+    """:func:`frame_metrics` from vertex KD-trees (distances to vertices, not triangles: about 1 mm
+    higher on this template), without the IoU; for tracking. ``normals``: (N, 3) of ``posed``."""
+    s2m = cKDTree(posed).query(obs.points, workers=1)[0]
+    vis = visible_vertices(obs, posed, normals)
+    m2s = obs_tree.query(posed[vis], workers=1)[0] if vis.any() else np.array([np.inf])
+    out = {"scan_to_mesh": float(s2m.mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    out["visible_vertices"] = int(vis.sum())
+    return out
+
+
 def silhouette_iou(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> float:
     """IoU of the fitted mesh's projection with the goat mask, over the pixels where the sensor saw
     the goat or what is behind it (pixels without a reading, or hidden by a nearer object, left out)."""
@@ -472,9 +517,10 @@ GOOD_FRAME_CHAMFER_MM, GOOD_FRAME_IOU = 15.0, 0.75
 def frame_quality(metrics: dict[str, float]) -> dict:
     """``{"flag": "good" | "poor" | "failed", "reasons": [...]}`` from the residuals."""
     reasons = []
+    iou = metrics.get("silhouette_iou", 1.0)
     if metrics["chamfer"] > GOOD_FRAME_CHAMFER_MM:
         reasons.append(f"chamfer {metrics['chamfer']:.1f} mm > {GOOD_FRAME_CHAMFER_MM:.0f}")
-    if metrics["silhouette_iou"] < GOOD_FRAME_IOU:
-        reasons.append(f"silhouette IoU {metrics['silhouette_iou']:.2f} < {GOOD_FRAME_IOU}")
-    bad = metrics["chamfer"] > 2 * GOOD_FRAME_CHAMFER_MM or metrics["silhouette_iou"] < 0.5
+    if iou < GOOD_FRAME_IOU:
+        reasons.append(f"silhouette IoU {iou:.2f} < {GOOD_FRAME_IOU}")
+    bad = metrics["chamfer"] > 2 * GOOD_FRAME_CHAMFER_MM or iou < 0.5
     return {"flag": "failed" if bad else ("poor" if reasons else "good"), "reasons": reasons}

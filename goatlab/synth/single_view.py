@@ -1,0 +1,112 @@
+"""Single-view synthetic frames: one Azure-Kinect-like camera beside the corridor, side or oblique, at
+1.5-2.5 m, with the sensor model's noise and defects, and the truth in the camera's frame.
+
+Used by the single-view benchmark and tests, and to write a sample sequence for the live view
+(:func:`write_case`: a frame folder with ``gt/`` inside).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from goatlab.capture.cameras import Camera
+from goatlab.capture.corridor import GOAT_CENTRE, corridor_scene
+from goatlab.capture.frames import RGBDFrame, write_frame
+from goatlab.capture.raycast import Raycaster
+from goatlab.capture.sensor import SensorParams, goat_mask, simulate_depth
+from goatlab.io.meshes import save_mesh
+from goatlab.measure.goat import measure_model_mesh
+from goatlab.measure.measurements import Measurements
+from goatlab.model.model_file import ModelData
+from goatlab.synth.herd import SyntheticGoat, rest_mesh, template_correspondence
+from goatlab.synth.sequences import PosedFrame, pose_goat, sequence
+
+VIEWS = ("side", "oblique")
+DISTANCES_M = (1.5, 2.5)
+
+
+def single_view_camera(view: str, distance: float, rng: np.random.Generator) -> Camera:
+    """A camera ``distance`` metres from the goat's centre, on a random side, 0.7-1.3 m high.
+
+    ``side`` looks across the corridor (azimuth within 10 degrees of square); ``oblique`` from
+    30-55 degrees off square, toward the head or the tail.
+    """
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
+    side = rng.choice([-1.0, 1.0])
+    off = np.radians(rng.uniform(-10, 10) if view == "side" else rng.choice([-1, 1]) * rng.uniform(30, 55))
+    height = rng.uniform(0.7, 1.3)
+    target = np.asarray(GOAT_CENTRE, float) + rng.normal(0.0, 0.03, 3)
+    flat = np.sqrt(max(distance**2 - (height - target[2]) ** 2, 0.25))
+    eye = target + np.array([flat * np.sin(off), side * flat * np.cos(off), 0.0])
+    eye[2] = height
+    return Camera.look_at(f"{view}_{distance:.1f}m", eye, target)
+
+
+@dataclasses.dataclass
+class SingleViewCase:
+    """One rendered frame with its truth (camera frame, metres)."""
+
+    goat_id: str
+    category: str
+    view: str
+    frame: RGBDFrame  # without a mask: the fitter must find the goat itself
+    mask: np.ndarray  # (H, W) bool, the true goat pixels
+    camera: Camera
+    gt_mesh: trimesh.Trimesh  # posed surface, camera frame
+    gt_rest: np.ndarray  # (N, 3) rest surface, model frame
+    gt_measurements: Measurements
+
+
+def render_case(
+    model: ModelData, goat: SyntheticGoat, rest: np.ndarray, posed: PosedFrame, category: str, view: str,
+    camera: Camera, rng: np.random.Generator, sensor: SensorParams = SensorParams(),
+) -> SingleViewCase:  # fmt: skip
+    """Render one frame of ``goat`` (rest surface (N, 3)) in ``posed`` from ``camera``."""
+    verts, _ = pose_goat(model, rest, posed)
+    goat_mesh = trimesh.Trimesh(verts, model.f, process=False)
+    view_ = Raycaster(corridor_scene(goat_mesh)).render(camera)
+    depth = simulate_depth(view_, rng, sensor)
+    frame = RGBDFrame(depth, view_.color, camera.intrinsics)
+    in_cam = trimesh.Trimesh(camera.to_camera(verts), model.f, process=False)
+    return SingleViewCase(goat.goat_id, category, view, frame, goat_mask(view_) & (depth > 0), camera, in_cam, rest,
+                          measure_model_mesh(model, rest))  # fmt: skip
+
+
+def single_view_cases(
+    model: ModelData, goats: Sequence[SyntheticGoat], categories: Sequence[str], frames: int,
+    rng: np.random.Generator, views: Sequence[str] = VIEWS, distances: tuple[float, float] = DISTANCES_M,
+) -> Iterator[SingleViewCase]:  # fmt: skip
+    """For each goat, category and view: ``frames`` consecutive frames of one motion from one camera
+    at a random distance in ``distances``."""
+    corr = template_correspondence(model)
+    for goat in goats:
+        rest = rest_mesh(goat, model, corr)
+        for category in categories:
+            motion = sequence(category, frames, rng)
+            for view in views:
+                cam = single_view_camera(view, float(rng.uniform(*distances)), rng)
+                for posed in motion:
+                    yield render_case(model, goat, rest, posed, category, view, cam, rng)
+
+
+def write_case(folder: str | os.PathLike, case: SingleViewCase, model: ModelData) -> Path:
+    """A frame folder (interfaces.md) with ``gt/``: ``mesh.ply`` (camera frame), ``rest.ply``,
+    ``measurements.json``, ``mask.png`` is left out so fitting finds the goat itself."""
+    out = Path(folder)
+    write_frame(out, case.frame.depth, case.frame.color, case.frame.intrinsics)
+    gt = out / "gt"
+    save_mesh(gt / "mesh.ply", case.gt_mesh.vertices, model.f, keep_previous=False)
+    save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
+    (gt / "measurements.json").write_text(json.dumps(case.gt_measurements.to_json_dict(), indent=1) + "\n")
+    (gt / "info.json").write_text(json.dumps(
+        {"format": "goatlab.synth-view/1", "goat_id": case.goat_id, "category": case.category, "view": case.view,
+         "camera": case.camera.to_json()}, indent=1) + "\n")  # fmt: skip
+    return out

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import statistics
 import sys
 import time
@@ -30,9 +31,8 @@ import torch
 import trimesh
 
 from goatlab.eval import metrics as M
-from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, FrameFitter, observe
-from goatlab.fit.sequence import aggregate_measurements
-from goatlab.io.errors import GoatlabInputError
+from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, FrameFitter
+from goatlab.fit.sequence import aggregate_measurements, fit_frames
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel
 from goatlab.synth.herd import sample_herd
@@ -51,32 +51,32 @@ def no_shape(stages):
     return tuple(dataclasses.replace(s, free=tuple(p for p in s.free if p != "betas"), num_betas=0) for s in stages)
 
 
-def run(name: str, model: GoatModel, cases, mean_only: bool) -> None:
+def run(name: str, model: GoatModel, cases, mean_only: bool, verbose: bool = False) -> None:
     stages, track = (no_shape(RGBD_STAGES), no_shape((TRACK_STAGE,))[0]) if mean_only else (RGBD_STAGES, TRACK_STAGE)
     fitter = FrameFitter(model, stages, track)
     rows, seqs, cold_s, warm_s, refused = [], {}, [], [], 0
-    prev_key, params = None, None
-    for case in cases:
-        key = (case.goat_id, case.category, case.view)
-        warm = key == prev_key and params is not None
+    for key, group in itertools.groupby(cases, key=lambda c: (c.goat_id, c.category, c.view)):
+        group = list(group)
         t0 = time.perf_counter()
-        try:
-            obs = observe(case.frame)
-            fit = fitter.fit(obs, init=params if warm else None)
-        except GoatlabInputError as e:
-            refused += 1
-            print(f"  refused {key}: {e}")
-            prev_key, params = None, None
-            continue
-        (warm_s if warm else cold_s).append(time.perf_counter() - t0)
-        prev_key, params = key, fit.params
-        mesh = trimesh.Trimesh(fit.posed_vertices, fit.faces, process=False)
-        s2m = M.scan_to_mesh(case.gt_mesh, mesh)
-        m2s = M.mesh_to_scan(mesh, case.gt_mesh)
-        err = {k: getattr(fit.measurements, k) - getattr(case.gt_measurements, k) for k in MEASUREMENT_KEYS}
-        rows.append({"chamfer": 0.5 * (s2m + m2s), "m2s": m2s, "err": err, "flag": fit.quality["flag"],
-                     "truth": {k: getattr(case.gt_measurements, k) for k in MEASUREMENT_KEYS}})  # fmt: skip
-        seqs.setdefault(key, []).append((fit, case))
+        for case, outcome in zip(group, fit_frames(((str(i), c.frame) for i, c in enumerate(group)), fitter)):
+            seconds, t0 = time.perf_counter() - t0, time.perf_counter()
+            if outcome.fit is None:
+                refused += 1
+                print(f"  refused {key}: {outcome.error}")
+                continue
+            fit = outcome.fit
+            (warm_s if outcome.warm and len(fit.stages) == 1 else cold_s).append(seconds)
+            mesh = trimesh.Trimesh(fit.posed_vertices, fit.faces, process=False)
+            s2m = M.scan_to_mesh(case.gt_mesh, mesh)
+            m2s = M.mesh_to_scan(mesh, case.gt_mesh)
+            err = {k: getattr(fit.measurements, k) - getattr(case.gt_measurements, k) for k in MEASUREMENT_KEYS}
+            rows.append({"chamfer": 0.5 * (s2m + m2s), "m2s": m2s, "err": err, "flag": fit.quality["flag"],
+                         "truth": {k: getattr(case.gt_measurements, k) for k in MEASUREMENT_KEYS}})  # fmt: skip
+            seqs.setdefault(key, []).append((fit, case))
+            if verbose:
+                print(f"  {key} warm={outcome.warm} chamfer {rows[-1]['chamfer']:.1f} flag {fit.quality['flag']} "
+                      f"{seconds:.2f} s")  # fmt: skip
+            t0 = time.perf_counter()
     ch = [r["chamfer"] for r in rows]
     m2s = [r["m2s"] for r in rows]
     print(f"{name}: {len(rows)} frames ({refused} refused), flags good {sum(r['flag'] == 'good' for r in rows)}")
@@ -108,6 +108,7 @@ def main() -> None:
     ap.add_argument("--categories", nargs="+", default=list(CATEGORIES))
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--learned", type=Path, default=None, help="a learned model file (goatlab shape-space)")
+    ap.add_argument("--verbose", action="store_true", help="a line per frame")
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(machine_line())
@@ -118,8 +119,8 @@ def main() -> None:
     cases = list(single_view_cases(base.data, goats, args.categories, args.frames, rng))
     print(f"{len(cases)} frames rendered in {time.perf_counter() - t:.0f} s "
           f"({args.goats} goats x {len(args.categories)} categories x 2 views x {args.frames} frames)")  # fmt: skip
-    run("mean template (no shape space)", base, cases, mean_only=True)
-    run("initial shape space", base, cases, mean_only=False)
+    run("mean template (no shape space)", base, cases, mean_only=True, verbose=args.verbose)
+    run("initial shape space", base, cases, mean_only=False, verbose=args.verbose)
     if args.learned is not None:
         run(f"learned shape space ({args.learned.name})", GoatModel.load(args.learned), cases, mean_only=False)
 

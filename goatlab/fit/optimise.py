@@ -149,5 +149,5 @@ def run_stage(
                 break
     for t in leaves.values():
         t.requires_grad_(False)
-    return StageLog(stage.name, it, converged, time.perf_counter() - t0, float(loss),
+    return StageLog(stage.name, it, converged, time.perf_counter() - t0, float(loss.detach()),
                     {k: float(stage.weight(k) * v) for k, v in terms.items()})  # fmt: skip

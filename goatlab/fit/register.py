@@ -10,6 +10,7 @@ rest mesh (``rest.ply``) is the exact inverse LBS of the displaced posed mesh.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -362,3 +363,20 @@ def register_files(
     reg = register_scan(scan, read_landmark_file(landmarks_path), model, ground_truth=truth)
     reg.write(out_dir, FitSource(str(scan_path), goat_id, frame_id))
     return reg
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_model(path: str | None) -> GoatModel:
+    return GoatModel.load(path)
+
+
+def register_job(
+    out_dir: Path, scan: str, landmarks: str, model: str | None = None, goat_id: str | None = None,
+    frame_id: str | None = None,
+) -> dict:  # fmt: skip
+    """One job of a batch (:func:`goatlab.fit.batch.run_batch`): register and write into ``out_dir``.
+
+    Returns the metrics, quality flag and seconds (small, picklable). A worker loads each model once.
+    """
+    reg = register_files(scan, landmarks, out_dir, _cached_model(model), goat_id, frame_id)
+    return {"metrics": reg.metrics, "quality": reg.quality["flag"], "seconds": reg.timings_s["total"]}

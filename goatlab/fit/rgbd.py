@@ -94,12 +94,14 @@ def observation(
 ) -> Observation:
     """The goat's points and normals from a frame and its goat mask (H, W)."""
     depth = frame.depth_m
+    rows, cols = np.nonzero(mask & np.isfinite(depth))
     xyz = frame.intrinsics.unproject(np.nan_to_num(depth, nan=0.0))
-    normals = depth_normals(xyz)
-    keep = mask & np.isfinite(xyz).all(axis=2) & np.isfinite(normals).all(axis=2)
-    if keep.sum() < 200:
-        raise GoatlabInputError(f"the goat shows only {int(keep.sum())} depth pixels: too few to fit")
-    return Observation(frame.intrinsics, depth, mask & np.isfinite(depth), xyz[keep], normals[keep], ground, keypoints)
+    normals = pixel_normals(xyz, rows, cols)
+    ok = np.isfinite(normals).all(axis=1)
+    if ok.sum() < 200:
+        raise GoatlabInputError(f"the goat shows only {int(ok.sum())} depth pixels: too few to fit")
+    return Observation(frame.intrinsics, depth, mask & np.isfinite(depth), xyz[rows[ok], cols[ok]], normals[ok],
+                       ground, keypoints)  # fmt: skip
 
 
 def observe(frame: RGBDFrame, keypoints: Keypoints2D | None = None) -> Observation:
@@ -119,15 +121,61 @@ def observe(frame: RGBDFrame, keypoints: Keypoints2D | None = None) -> Observati
     return observation(frame, mask, ground, keypoints)
 
 
-def depth_normals(xyz: np.ndarray) -> np.ndarray:
-    """(H, W, 3) unit normals of an organised point image (H, W, 3), facing the camera; NaN at gaps."""
-    dx = np.full_like(xyz, np.nan)
-    dy = np.full_like(xyz, np.nan)
-    dx[:, 1:-1] = xyz[:, 2:] - xyz[:, :-2]
-    dy[1:-1] = xyz[2:] - xyz[:-2]
+TRACK_WINDOW_M = 0.12  # tracking keeps pixels this close in depth to the last fit's surface
+TRACK_MARGIN_PX = 12  # ... and this close to its outline
+
+
+def observe_tracked(frame: RGBDFrame, last: RGBDFit, keypoints: Keypoints2D | None = None) -> Observation:
+    """The goat of the next frame found from the last fit, without segmenting the whole image.
+
+    Keeps the pixels above the last frame's floor whose depth lies within :data:`TRACK_WINDOW_M` of
+    the last fitted surface (its z-buffer, spread by :data:`TRACK_MARGIN_PX`): fences in front and
+    walls behind fall outside the window. About 10 ms where :func:`observe` takes about 70 ms.
+    Assumes the camera did not move (a fixed mount); a moved camera loses track and the next cold
+    fit (:func:`observe`) finds the floor again.
+    """
+    k = frame.intrinsics
+    h, w = frame.depth.shape
+    size = 2 * TRACK_MARGIN_PX + 1
+    znear = ndimage.minimum_filter(zbuffer(k, last.posed_vertices, (h, w)), size=size)
+    zfar = ndimage.maximum_filter(zbuffer(k, last.posed_vertices, (h, w), far=True), size=size)
+    depth = frame.depth_m
+    xyz = k.unproject(np.nan_to_num(depth, nan=0.0))
+    with np.errstate(invalid="ignore"):
+        mask = (depth > znear - TRACK_WINDOW_M) & (depth < zfar + TRACK_WINDOW_M)
+        mask &= last.ground.height(xyz) > 0.02
+    mask = ndimage.binary_opening(mask, iterations=1)
+    return observation(frame, mask, last.ground, keypoints)
+
+
+def zbuffer(intrinsics: Intrinsics, vertices: np.ndarray, shape: tuple[int, int], far: bool = False) -> np.ndarray:
+    """(H, W) nearest (``far``: farthest) depth of the projected vertices per pixel; inf (-inf) elsewhere."""
+    uv = intrinsics.project(vertices)
+    h, w = shape
+    ok = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    idx = (uv[ok, 1].astype(int), uv[ok, 0].astype(int))
+    if far:
+        z = np.full(shape, -np.inf)
+        np.maximum.at(z, idx, vertices[ok, 2])
+    else:
+        z = np.full(shape, np.inf)
+        np.minimum.at(z, idx, vertices[ok, 2])
+    return z
+
+
+def pixel_normals(xyz: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(P, 3) unit normals, facing the camera, at pixels (rows, cols) of an organised point image
+    (H, W, 3) from central differences; NaN at gaps and on the image border."""
+    h, w, _ = xyz.shape
+    r = np.clip(rows, 1, h - 2)
+    c = np.clip(cols, 1, w - 2)
+    dx = xyz[r, c + 1] - xyz[r, c - 1]
+    dy = xyz[r + 1, c] - xyz[r - 1, c]
     n = np.cross(dx, dy)
-    n /= np.linalg.norm(n, axis=2, keepdims=True)
-    flip = (n * xyz).sum(axis=2) > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[(rows != r) | (cols != c)] = np.nan
+    flip = (n * xyz[rows, cols]).sum(axis=1) > 0
     n[flip] *= -1
     return n
 
@@ -288,7 +336,7 @@ RGBD_STAGES: tuple[Stage, ...] = (
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
 )  # fmt: skip
 TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.05},
-                    lr=0.006, max_iters=15, patience=5, match_every=5, max_distance=0.05, sigma=0.015)  # fmt: skip
+                    lr=0.008, max_iters=15, patience=5, match_every=5, max_distance=0.08, sigma=0.02)  # fmt: skip
 
 
 HEADINGS_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)  # tried about the points' main axis
@@ -360,6 +408,7 @@ class FrameFitter:
         self.forward = subset_forward(self.goat)
         self.stages, self.track = tuple(stages), track
         self._dm: np.ndarray | None = None
+        self._last_centroid: np.ndarray | None = None  # of the last frame's goat points, for warm starts
 
     def fit(
         self, obs: Observation, init: FitParams | None = None, callback: Callback | None = None, quick: bool | None = None
@@ -389,8 +438,12 @@ class FrameFitter:
                 timings[stage.name] = logs[-1].seconds
         else:
             params = init.copy()
+            if self._last_centroid is not None:  # follow the goat's motion since the last frame
+                shift = obs.points.mean(axis=0) - self._last_centroid
+                params.transl += torch.as_tensor(shift, dtype=params.transl.dtype)
             logs = [run_stage(self.forward, params, self.track, terms, callback)]
             timings[self.track.name] = logs[0].seconds
+        self._last_centroid = obs.points.mean(axis=0)
         t1 = time.perf_counter()
         with torch.no_grad():
             out = params.forward(self.model)
@@ -406,8 +459,11 @@ class FrameFitter:
             metrics = frame_metrics(obs, posed, self.model.data.f)
         timings["metrics"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
+        quality = frame_quality(metrics)
+        if init is not None and quality["flag"] == "failed":  # lost track: start again from scratch
+            return self.fit(obs, None, callback, quick)
         return RGBDFit(params, posed, rest_v, np.asarray(self.model.data.f), obs.ground, logs, metrics,
-                       frame_quality(metrics), timings, measurements, std)  # fmt: skip
+                       quality, timings, measurements, std)  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:
         """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat (nearly linear)."""
@@ -500,10 +556,7 @@ def silhouette_iou(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> fl
     cv2.fillPoly(image, list(tri[ok]), 1, lineType=cv2.LINE_8, shift=2)
     model = image.astype(bool)
     # The model's nearest depth per pixel, splatted from its vertices and spread over the gaps.
-    zbuf = np.full((h, w), np.inf)
-    inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    np.minimum.at(zbuf, (uv[inside, 1].astype(int), uv[inside, 0].astype(int)), posed[inside, 2])
-    zbuf = ndimage.minimum_filter(zbuf, size=7)
+    zbuf = ndimage.minimum_filter(zbuffer(obs.intrinsics, posed, (h, w)), size=7)
     seen = np.isfinite(obs.depth) & ~(model & (obs.depth < zbuf - OCCLUDED_M) & ~obs.mask)
     inter = (model & obs.mask & seen).sum()
     union = ((model | obs.mask) & seen).sum()

@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 import numpy as np
 
 from goatlab.capture.frames import RGBDFrame
-from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe
+from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe, observe_tracked
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 
@@ -82,15 +82,16 @@ def fit_frames(
         fitter: the fitter (its model and stages).
         keypoints: optional detector ``frame -> Keypoints2D``.
     """
-    last = None
+    last: RGBDFit | None = None
     for name, frame in frames:
+        kp = keypoints(frame) if keypoints is not None else None
         try:
-            obs = observe(frame, keypoints(frame) if keypoints is not None else None)
-            fit = fitter.fit(obs, init=last)
+            obs = observe(frame, kp) if last is None else observe_tracked(frame, last, kp)
+            fit = fitter.fit(obs, init=None if last is None else last.params)
         except GoatlabInputError as e:
             last = None
             yield FrameOutcome(name, None, str(e), False)
             continue
-        warm = last is not None
-        last = fit.params if fit.quality["flag"] != "failed" else None
+        warm = last is not None and len(fit.stages) == 1
+        last = fit if fit.quality["flag"] != "failed" else None
         yield FrameOutcome(name, fit, None, warm)

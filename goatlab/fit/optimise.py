@@ -150,4 +150,4 @@ def run_stage(
     for t in leaves.values():
         t.requires_grad_(False)
     return StageLog(stage.name, it, converged, time.perf_counter() - t0, float(loss.detach()),
-                    {k: float(stage.weight(k) * v) for k, v in terms.items()})  # fmt: skip
+                    {k: float(stage.weight(k) * v.detach()) for k, v in terms.items()})  # fmt: skip

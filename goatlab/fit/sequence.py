@@ -28,12 +28,14 @@ class Aggregate:
     values: dict[str, float]
     std: dict[str, float]  # standard error of each value: scaled MAD / sqrt(n), floored by the frames' own std
     spread: dict[str, float]  # frame-to-frame scaled MAD
-    frames_used: int
-    frames_rejected: int
+    outliers: dict[str, int]  # frames left out of each measure as outliers
+    frames_used: int  # frames whose fit did not fail
+    frames_rejected: int  # frames whose fit failed
 
     def to_json_dict(self) -> dict:
         return {"format": "goatlab.measurements/1", "units": "mm", **self.values, "std": self.std,
-                "spread": self.spread, "frames_used": self.frames_used, "frames_rejected": self.frames_rejected}  # fmt: skip
+                "spread": self.spread, "outliers": self.outliers, "frames_used": self.frames_used,
+                "frames_rejected": self.frames_rejected}  # fmt: skip
 
 
 def aggregate_measurements(fits: Sequence[RGBDFit]) -> Aggregate:
@@ -45,20 +47,19 @@ def aggregate_measurements(fits: Sequence[RGBDFit]) -> Aggregate:
     good = [f for f in fits if f.quality.get("flag") != "failed"]
     if not good:
         raise GoatlabInputError(f"none of the {len(fits)} frames gave a usable fit: no measurement")
-    values, std, spread = {}, {}, {}
-    used = np.zeros(len(good), bool)
+    values, std, spread, outliers = {}, {}, {}, {}
     for key in MEASUREMENT_KEYS:
         x = np.array([getattr(f.measurements, key) for f in good])
         med = float(np.median(x))
         mad = MAD_TO_STD * float(np.median(np.abs(x - med)))
         keep = np.abs(x - med) <= max(3 * mad, 1e-9) if mad > 0 else np.ones(len(x), bool)
-        used |= keep
+        outliers[key] = int((~keep).sum())
         values[key] = float(np.median(x[keep]))
         own = np.array([f.std.get(key, np.nan) for f in good])[keep]
         own_floor = float(np.nanmedian(own) / np.sqrt(keep.sum())) if np.isfinite(own).any() else 0.0
         spread[key] = mad
         std[key] = max(mad / np.sqrt(keep.sum()), own_floor)
-    return Aggregate(values, std, spread, int(used.sum()), len(fits) - int(used.sum()))
+    return Aggregate(values, std, spread, outliers, len(good), len(fits) - len(good))
 
 
 @dataclasses.dataclass

@@ -1,0 +1,139 @@
+"""Single-view RGBD fitting: normals, a full fit of a synthetic frame, tracking, aggregation, refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from goatlab.capture.cameras import azure_nfov_unbinned
+from goatlab.capture.frames import RGBDFrame
+from goatlab.eval import metrics as M
+from goatlab.fit.fit_dir import FitSource, read_fit_dir
+from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe, pixel_normals
+from goatlab.fit.sequence import aggregate_measurements, fit_frames
+from goatlab.fit.subset import SubsetGoat, spread_vertices
+from goatlab.io.errors import GoatlabInputError
+from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
+from goatlab.model import GoatModel
+from goatlab.synth.herd import sample_herd
+from goatlab.synth.single_view import single_view_cases
+
+
+@pytest.fixture(scope="module")
+def goat() -> GoatModel:
+    return GoatModel.load()
+
+
+@pytest.fixture(scope="module")
+def cases(goat):
+    rng = np.random.default_rng(5)
+    herd = sample_herd(1, rng, goat.data)
+    # A gait cycle in 20 frames (a goat walks a cycle in about 0.7 s: 30 frames a second); the first 4.
+    return list(itertools.islice(single_view_cases(goat.data, herd, ["walking"], 20, rng, views=["side"]), 4))
+
+
+@pytest.fixture(scope="module")
+def fitter(goat) -> FrameFitter:
+    torch.set_num_threads(1)
+    return FrameFitter(goat)
+
+
+def test_subset_model_matches_the_full_model(goat):
+    sub = SubsetGoat(goat, spread_vertices(goat, 1500))
+    torch.manual_seed(0)
+    betas, pose = torch.randn(1, goat.num_betas) * 0.5, torch.randn(1, goat.num_joints, 3) * 0.2
+    transl, scale = torch.tensor([[0.1, -0.2, 1.5]]), torch.tensor([[1.05]])
+    full, part = goat(betas, pose, transl, scale), sub(betas, pose, transl, scale)
+    ids = torch.as_tensor(sub.vertex_ids)
+    torch.testing.assert_close(part.vertices[0], full.vertices[0, ids], atol=1e-5, rtol=0)
+    torch.testing.assert_close(part.landmarks, full.landmarks, atol=1e-5, rtol=0)
+    torch.testing.assert_close(part.joints, full.joints, atol=1e-5, rtol=0)
+
+
+def test_pixel_normals_of_a_tilted_plane_face_the_camera():
+    k = azure_nfov_unbinned()
+    rays = k.pixel_rays()
+    n_true = np.array([0.0, -0.6, -0.8])  # a floor-like plane seen from above and in front
+    depth = 2.0 / (rays @ -n_true)  # points x with n . x = -2
+    xyz = rays * depth[..., None]
+    rows, cols = np.array([100, 300, 575]), np.array([50, 320, 600])
+    n = pixel_normals(xyz, rows, cols)
+    np.testing.assert_allclose(n[:2], np.tile(n_true, (2, 1)), atol=1e-6)
+    assert np.isnan(n[2]).all()  # the border row has no central difference
+
+
+def test_fit_of_a_synthetic_side_view(cases, fitter, tmp_path):
+    case = cases[0]
+    fit = fitter.fit(observe(case.frame))
+    mesh = trimesh.Trimesh(fit.posed_vertices, fit.faces, process=False)
+    gt_chamfer = 0.5 * (M.scan_to_mesh(case.gt_mesh, mesh) + M.mesh_to_scan(mesh, case.gt_mesh))
+    # Measured on this frame: 8 mm against the true surface; measures within 25 mm (the far side
+    # of the goat is unseen, so widths rest on the shape prior).
+    assert gt_chamfer < 15.0
+    assert fit.quality["flag"] == "good"
+    for key in MEASUREMENT_KEYS:
+        assert abs(getattr(fit.measurements, key) - getattr(case.gt_measurements, key)) < 40.0, key
+    assert all(np.isfinite(v) and v > 0 for v in fit.std.values())
+    # The floor found in the depth agrees with the truth: hooves on it.
+    soles = fit.ground.height(case.gt_mesh.vertices).min()
+    assert abs(soles) < 0.02
+    out = fit.write(tmp_path / "fit", FitSource("frame"))
+    assert read_fit_dir(out).measurements is not None
+    assert (out / "measurements.json").is_file()
+
+
+def test_tracking_warm_starts_and_stays_on_the_goat(cases, fitter):
+    outcomes = list(fit_frames(((str(i), c.frame) for i, c in enumerate(cases)), fitter))
+    assert all(o.fit is not None for o in outcomes)
+    assert [o.warm for o in outcomes] == [False, True, True, True]
+    for o, case in zip(outcomes, cases):
+        mesh = trimesh.Trimesh(o.fit.posed_vertices, o.fit.faces, process=False)
+        assert M.mesh_to_scan(mesh, case.gt_mesh) < 20.0
+    agg = aggregate_measurements([o.fit for o in outcomes])
+    assert agg.frames_used == 4
+    assert abs(agg.values["body_length"] - cases[0].gt_measurements.body_length) < 40.0
+
+
+def _fake_fit(values: dict[str, float], flag: str = "good") -> RGBDFit:
+    m = Measurements(**{k: values.get(k, 500.0) for k in MEASUREMENT_KEYS}, chest_girth_ellipse=0.0)
+    return RGBDFit(None, None, None, None, None, [], {}, {"flag": flag, "reasons": []}, {}, m,
+                   {k: 2.0 for k in MEASUREMENT_KEYS})  # fmt: skip
+
+
+def test_aggregate_rejects_outliers_and_failed_fits():
+    fits = [_fake_fit({"body_length": v}) for v in (800, 802, 798, 801, 799, 950)]
+    fits.append(_fake_fit({"body_length": 10.0}, flag="failed"))
+    agg = aggregate_measurements(fits)
+    assert agg.values["body_length"] == pytest.approx(800.0)
+    assert (agg.frames_used, agg.frames_rejected) == (6, 1)  # the failed fit is left out
+    assert agg.outliers["body_length"] == 1  # and the 950 mm frame is an outlier of that measure
+    assert agg.outliers["hip_width"] == 0
+    with pytest.raises(GoatlabInputError, match="no measurement"):
+        aggregate_measurements([_fake_fit({}, flag="failed")])
+
+
+def test_bad_frames_are_refused():
+    k = azure_nfov_unbinned()
+    h, w = k.shape
+    blank = RGBDFrame(np.zeros((h, w), np.uint16), np.zeros((h, w, 3), np.uint8), k)
+    with pytest.raises(GoatlabInputError):
+        observe(blank)
+    # An empty corridor: floor only, nothing goat-sized on it.
+    rays = k.pixel_rays()
+    floor = 1.2 / np.clip(rays @ np.array([0.0, 0.5, 0.0]) + 0.3, 0.05, None)
+    depth = np.clip(floor * 1000, 0, 6000).astype(np.uint16)
+    with pytest.raises(GoatlabInputError):
+        observe(RGBDFrame(depth, np.zeros((h, w, 3), np.uint8), k))
+
+
+def test_mean_template_fit_keeps_betas_at_zero(cases, goat):
+    from goatlab.fit.rgbd import RGBD_STAGES
+
+    stages = tuple(dataclasses.replace(s, free=tuple(p for p in s.free if p != "betas")) for s in RGBD_STAGES)
+    fit = FrameFitter(goat, stages).fit(observe(cases[0].frame))
+    assert float(fit.params.betas.abs().max()) == 0.0

@@ -9,12 +9,17 @@ outliers (more than 3 scaled MADs away).
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
 
 import numpy as np
 
 from goatlab.capture.frames import RGBDFrame
+from goatlab.fit.fit_dir import FitSource
 from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe, observe_tracked
+from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 
@@ -96,3 +101,56 @@ def fit_frames(
         warm = last is not None and len(fit.stages) == 1
         last = fit if fit.quality["flag"] != "failed" else None
         yield FrameOutcome(name, fit, None, warm)
+
+
+@dataclasses.dataclass
+class SourceFit:
+    """What :func:`fit_source` wrote: the kept fit, the aggregate (sequences) and every frame's outcome."""
+
+    out_dir: Path
+    best: FrameOutcome | None
+    aggregate: Aggregate | None
+    outcomes: list[FrameOutcome]
+
+
+def fit_source(
+    frames: Iterable[tuple[str, RGBDFrame]], fitter: FrameFitter, out_dir: str | os.PathLike, source: str,
+    keypoints: Callable[[RGBDFrame], object] | None = None, progress: Callable[[FrameOutcome], None] | None = None,
+) -> SourceFit:  # fmt: skip
+    """Fit one frame, or a sequence, and write the fit folder ``out_dir``.
+
+    One frame: its fit folder (``fit.json``, ``posed.ply``, ``rest.ply``, ``measurements.json``).
+    A sequence: the fit folder of its best frame (lowest chamfer among good fits), with
+    ``measurements.json`` holding the robust aggregate over the frames and ``frames.json`` each
+    frame's flag, metrics, measurements or error.
+
+    Raises:
+        GoatlabInputError: no frame could be fitted (the first frame's reason), or none fitted well.
+    """
+    out = Path(out_dir)
+    outcomes = []
+    for outcome in fit_frames(frames, fitter, keypoints):
+        outcomes.append(outcome)
+        if progress is not None:
+            progress(outcome)
+    fitted = [o for o in outcomes if o.fit is not None]
+    if not fitted:
+        first = outcomes[0].error if outcomes else "the source holds no frame"
+        raise GoatlabInputError(f"{source}: {first}")
+    usable = [o for o in fitted if o.fit.quality["flag"] != "failed"] or fitted
+    best = min(usable, key=lambda o: (o.fit.quality["flag"] != "good", o.fit.metrics["chamfer"]))
+    best.fit.write(out, FitSource(source, None, best.name))
+    aggregate = None
+    if len(outcomes) > 1:
+        aggregate = aggregate_measurements([o.fit for o in fitted])
+        atomic_write_text(out / "measurements.json", json.dumps(aggregate.to_json_dict(), indent=1) + "\n")
+        rows = [{"frame": o.name, "warm": o.warm, "error": o.error,
+                 **({} if o.fit is None else {"quality": o.fit.quality["flag"], "metrics": o.fit.metrics,
+                                               "measurements": o.fit.measurements.to_json_dict(),
+                                               "seconds": o.fit.timings_s["total"]})} for o in outcomes]  # fmt: skip
+        atomic_write_text(out / "frames.json", json.dumps({"format": "goatlab.frames/1", "source": source,
+                                                            "best": best.name, "frames": rows}, indent=1) + "\n")  # fmt: skip
+    elif best.fit.quality["flag"] == "failed":
+        raise GoatlabInputError(f"{source}: the fit failed ({'; '.join(best.fit.quality['reasons'])}); "
+                                f"written to {out} for inspection, no measurement reported")  # fmt: skip
+    return SourceFit(out, best, aggregate, outcomes)

@@ -90,6 +90,143 @@ def cmd_template(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components")
 
 
+def cmd_register(args: argparse.Namespace) -> None:
+    from goatlab.fit.batch import Job, discover_scans, run_batch
+    from goatlab.fit.register import register_files, register_job
+
+    src, out = Path(args.scan), Path(args.out)
+    if not src.exists():
+        raise GoatlabInputError(f"{src}: no such scan or dataset")
+    if src.is_file():
+        landmarks = Path(args.landmarks) if args.landmarks else src.with_name(f"{src.stem}.landmarks.json")
+        if not landmarks.is_file():
+            raise GoatlabInputError(f"{landmarks}: landmark file not found (give one with --landmarks)")
+        reg = register_files(src, landmarks, out, args.model)
+        if args.json:
+            print((out / "fit.json").read_text())
+            return
+        m, q = reg.metrics, reg.quality
+        print(f"registered {src} -> {out} in {reg.timings_s['total']:.1f} s: quality {q['flag']}"
+              + (f" ({'; '.join(q['reasons'])})" if q["reasons"] else ""))  # fmt: skip
+        print(f"  scan-to-mesh {m['scan_to_mesh']:.2f} mm, mesh-to-scan {m['mesh_to_scan']:.2f} mm, "
+              f"chamfer {m['chamfer']:.2f} mm, landmark RMS {m['landmark_rms']:.1f} mm")  # fmt: skip
+        if "gt_chamfer" in m:
+            print(f"  against the ground truth: chamfer {m['gt_chamfer']:.2f} mm")
+        _print_measurements(reg.measurements, "the rest mesh", False)
+        return
+    entries = discover_scans(src)
+    if args.split:
+        entries = [e for e in entries if e.split == args.split]
+    ready = [e for e in entries if e.landmarks is not None]
+    for e in entries:
+        if e.landmarks is None:
+            print(f"goatlab: skipping {e.scan}: no landmark file beside it", file=sys.stderr)
+    if not ready:
+        raise GoatlabInputError(f"{src}: no scan with landmarks to register")
+    jobs = []
+    for e in ready:
+        rel = Path(e.goat_id, e.frame_id) if e.goat_id and e.frame_id else Path(e.scan.stem)
+        jobs.append(Job(str(rel), out / rel, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
+                                               "goat_id": e.goat_id, "frame_id": e.frame_id}))  # fmt: skip
+    results = run_batch(jobs, register_job, scheduler=args.scheduler, workers=args.workers, progress=not args.json)
+    summary = {"format": "goatlab.register-batch/1", "out": str(out),
+               "done": sum(r.status == "done" for r in results), "skipped": sum(r.status == "skipped" for r in results),
+               "failed": [{"id": r.id, "error": r.error} for r in results if r.status == "failed"]}  # fmt: skip
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{len(results)} scans: {summary['done']} registered, {summary['skipped']} already done, "
+              f"{len(summary['failed'])} failed; fits under {out}")  # fmt: skip
+        for f in summary["failed"]:
+            print(f"  failed {f['id']}: {f['error']}")
+    if summary["failed"]:
+        raise GoatlabInputError(f"{len(summary['failed'])} of {len(results)} registrations failed (listed above)")
+
+
+def cmd_fit_rgbd(args: argparse.Namespace) -> None:
+    import itertools
+
+    import torch
+
+    from goatlab.capture.sources import open_source
+    from goatlab.fit.keypoints2d import read_keypoints
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.sequence import fit_source
+    from goatlab.model import GoatModel
+    from goatlab.plugins_registry import load_plugin
+
+    torch.set_num_threads(1)
+    detector = None
+    if args.keypoints and args.detector:
+        raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
+    if args.keypoints:
+        fixed = read_keypoints(args.keypoints)
+        detector = lambda frame: fixed  # noqa: E731
+    elif args.detector:
+        name, _, model_file = args.detector.partition(":")
+        det = load_plugin("keypoints", name, **({"model_path": model_file} if model_file else {}))
+        detector = lambda frame: det(frame.color)  # noqa: E731
+    fitter = FrameFitter(GoatModel.load(args.model))
+    with open_source(args.source) as source:
+        frames = ((f.name, f.frame) for f in source)
+        if args.max_frames:
+            frames = itertools.islice(frames, args.max_frames)
+
+        def progress(o) -> None:
+            if not args.json:
+                what = f"{o.fit.quality['flag']}, chamfer {o.fit.metrics['chamfer']:.1f} mm" if o.fit else o.error
+                print(f"  frame {o.name}: {what}", file=sys.stderr)
+
+        result = fit_source(frames, fitter, args.out, str(args.source), detector, progress)
+    if args.json:
+        print((Path(args.out) / "measurements.json").read_text())
+        return
+    fit = result.best.fit
+    m = result.aggregate.values if result.aggregate else {k: getattr(fit.measurements, k) for k in fit.std}
+    std = result.aggregate.std if result.aggregate else fit.std
+    how = (f"{result.aggregate.frames_used} frames (robust median)" if result.aggregate else
+           f"one frame, quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm")  # fmt: skip
+    print(f"fitted {args.source} -> {args.out}: {how}")
+    for k in std:
+        print(f"  {k.replace('_', ' '):<14} {m[k]:7.1f} +- {std[k]:4.1f} mm")
+
+
+def cmd_shape_space(args: argparse.Namespace) -> None:
+    import time
+
+    from goatlab.fit.shape_space import evaluate_space, learn_shape_space, rest_shapes_from_fits, space_report
+    from goatlab.io.atomic import atomic_write_text
+    from goatlab.model import DEFAULT_MODEL_PATH, save_model
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        raise GoatlabInputError(f"{out}: a model file ends in .npz")
+    if out.resolve() == Path(args.model or DEFAULT_MODEL_PATH).resolve():
+        raise GoatlabInputError(f"{out}: refusing to overwrite the base model (an input)")
+    base = _model_data(args.model)
+    rest, goat_ids, fit_dirs = rest_shapes_from_fits(args.fit_dirs, base)
+    t0 = time.perf_counter()
+    space = learn_shape_space(rest, goat_ids, base, args.components)
+    t1 = time.perf_counter()
+    evaluation = evaluate_space(space)
+    t2 = time.perf_counter()
+    save_model(space.model, out)
+    report_path = out.with_name(f"{out.stem}.report.json")
+    report = {"model": str(out), "base_model": str(args.model or "shipped"), **space_report(space, evaluation),
+              "fit_dirs": [str(d) for d in fit_dirs], "timings_s": {"learn": t1 - t0, "evaluate": t2 - t1}}  # fmt: skip
+    atomic_write_text(report_path, json.dumps(report, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return
+    print(f"shape space of {report['goats']} goats ({report['scans']} fits): {space.num_components} components; "
+          f"wrote {out} and {report_path}")  # fmt: skip
+    print(f"  {'K':>3} {'explained':>10} {'cumulative':>11} {'generalisation':>15} {'specificity':>12}")
+    for row, var in zip(report["by_components"], report["explained_variance"]):
+        gen = "-" if row["generalisation_mm"] is None else f"{row['generalisation_mm']:.2f} mm"
+        print(f"  {row['components']:>3} {100 * var:>9.2f}% {100 * row['compactness']:>10.2f}% {gen:>15} "
+              f"{row['specificity_mm']:>9.2f} mm")  # fmt: skip
+
+
 def cmd_pictures(args: argparse.Namespace) -> None:
     from goatlab.pictures import frame_pictures, template_pictures
 
@@ -132,13 +269,63 @@ def cmd_synth(args: argparse.Namespace) -> None:
               f"({', '.join(f'{k} {v:.2f}' for k, v in summary['mean_timings_s'].items())} per frame)")  # fmt: skip
 
 
-def cmd_demo(args: argparse.Namespace) -> None:
-    from goatlab.pictures import measurement_picture
+SAMPLE_FRAME = Path(__file__).resolve().parents[1] / "sample_data" / "synth" / "goat_000" / "standing_00"
 
-    model = _model_data(args.model)
-    cmd_info(argparse.Namespace(model=args.model, json=False))
-    png = measurement_picture(model, Path(args.out) / "measured_goat.png")
-    print(f"picture of the measured goat: {png}")
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    import torch
+
+    from goatlab.capture.frames import read_frame
+    from goatlab.fit.rgbd import FrameFitter, observe
+    from goatlab.fit.fit_dir import FitSource
+    from goatlab.measure.measurements import Measurements
+    from goatlab.model import GoatModel
+    from goatlab.pictures import fit_on_frame_picture, measurement_picture
+
+    out = Path(args.out)
+    view = SAMPLE_FRAME / "views" / "left"
+    if not (view / "depth.png").is_file():  # an installed goatlab without the repository's sample data
+        model = _model_data(args.model)
+        print(f"no sample frame at {view}; measuring the model's mean goat instead")
+        print(f"picture of the measured goat: {measurement_picture(model, out / 'measured_goat.png')}")
+        return
+    torch.set_num_threads(1)
+    model = GoatModel.load(args.model)
+    frame = read_frame(view)
+    frame.mask = None  # find the goat in the depth, as on a farm
+    print(f"fitting the goat model to one synthetic Azure Kinect frame ({view.relative_to(SAMPLE_FRAME.parents[2])}) ...")
+    fit = FrameFitter(model).fit(observe(frame))
+    fit.write(out / "fit", FitSource(str(view), "goat_000", "standing_00"))
+    truth = Measurements.from_json_dict(json.loads((SAMPLE_FRAME / "gt" / "measurements.json").read_text()))
+    print(f"fit: quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm, "
+          f"{fit.timings_s['total']:.1f} s")  # fmt: skip
+    print(f"  {'measure (mm)':<22} {'fitted':>8} {'truth':>8} {'error':>7}")
+    for k in fit.std:
+        got, want = getattr(fit.measurements, k), getattr(truth, k)
+        print(f"  {k.replace('_', ' '):<22} {got:8.1f} {want:8.1f} {got - want:+7.1f}")
+    pics = [fit_on_frame_picture(frame, fit.posed_vertices, fit.faces, out / "fit_on_frame.png", "goatlab fit"),
+            measurement_picture(model.data, out / "measured_goat.png", fit.rest_vertices)]  # fmt: skip
+    print(f"fit folder {out / 'fit'}; pictures: " + ", ".join(str(p) for p in pics))
+
+
+def cmd_ui(args: argparse.Namespace) -> None:
+    from importlib.metadata import entry_points
+
+    # Apps are found through entry points (pyproject's "goatlab.apps"): the library never imports
+    # goatlab.ui. Each entry point is a function with typed arguments, run through tyro.
+    apps = {ep.name: ep for ep in entry_points(group="goatlab.apps")}
+    if args.app is None:
+        print("goatlab ui APP [--help] ...; apps: " + ", ".join(sorted(apps)))
+        return
+    if args.app not in apps:
+        raise GoatlabInputError(f"unknown app {args.app!r} (apps: {', '.join(sorted(apps))})")
+    try:
+        app_main = apps[args.app].load()
+    except ModuleNotFoundError as e:
+        raise GoatlabInputError(f"app {args.app!r} is not part of this installation ({e.name} is missing)") from None
+    import tyro
+
+    tyro.cli(app_main, args=args.args, prog=f"goatlab ui {args.app}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -179,16 +366,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--herd", type=int, default=120, help="does sampled for the shape space")
     p.set_defaults(func=cmd_template)
 
+    p = sub.add_parser("register", help="fit the model to a fused scan from its landmarks, or to every scan of a dataset")
+    p.add_argument("scan", help="a scan file, or a dataset folder (synthetic layout, or scans with <stem>.landmarks.json)")
+    p.add_argument("--landmarks", help="the scan's landmarks (.landmarks.json or .pp; default: beside the scan)")
+    p.add_argument("--out", required=True, help="fit folder (a scan) or the folder of fit folders (a dataset)")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--split", choices=["train", "test"], help="a dataset's split only")
+    p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: a local cluster")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
+    p.add_argument("--json", action="store_true", help="print the fit (or the batch summary) as JSON")
+    p.set_defaults(func=cmd_register)
+
+    p = sub.add_parser("fit-rgbd", help="fit the model to one RGBD frame, a folder of frames or a .mkv recording; measure")
+    p.add_argument("source", help="a frame folder, a folder of frame folders, a synthetic frame (views/), or a .mkv")
+    p.add_argument("--out", required=True, help="the fit folder to write")
+    p.add_argument("--keypoints", help="2D keypoints (keypoints.json) of a single frame")
+    p.add_argument("--detector", help="a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx)")
+    p.add_argument("--max-frames", type=int, help="fit at most this many frames of a sequence")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--json", action="store_true", help="print the measurements as JSON")
+    p.set_defaults(func=cmd_fit_rgbd)
+
+    p = sub.add_parser("shape-space", help="learn a shape space (PCA) from fits' rest meshes into a new model file")
+    p.add_argument("fit_dirs", nargs="+", help="fit folders, or folders searched for them")
+    p.add_argument("--out", required=True, help="model .npz to write (also <stem>.report.json beside it)")
+    p.add_argument("--components", type=int, default=48, help="at most this many components (and goats - 1)")
+    p.add_argument("--model", help="the model the fits were made with (default: the shipped one)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=cmd_shape_space)
+
     p = sub.add_parser("pictures", help="render the template (side, front, top, posed with skeleton), or synthetic frames, to PNGs")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--frame", action="append", help="a synthetic frame folder to draw instead (views, depth, scan beside truth)")
     p.add_argument("--out", default="docs/img", help="folder for the PNGs")
     p.set_defaults(func=cmd_pictures)
 
-    p = sub.add_parser("demo", help="measure the shipped goat and draw the measurements")
+    p = sub.add_parser("demo", help="fit and measure the shipped sample frame, and draw the measured goat")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--out", default="out/demo", help="folder for the picture")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("ui", help="the browser apps (annotate, rig, ...): `goatlab ui APP --help`; 127.0.0.1 unless --host")
+    p.add_argument("app", nargs="?", help="the app (annotate, rig, ...)")
+    p.add_argument("args", nargs=argparse.REMAINDER, help="the app's own arguments")
+    p.set_defaults(func=cmd_ui)
     return ap
 
 

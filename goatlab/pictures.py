@@ -130,3 +130,34 @@ def frame_pictures(frame_dir: Path, out_dir: Path) -> list[Path]:
         paths.append(render(mesh.vertices, mesh.faces, out_dir / f"{name}.png", view="three_quarter",
                             title=f"{frame_dir.parent.name}/{frame_dir.name}: {name.replace('_', ' ')}"))  # fmt: skip
     return paths
+
+
+def fit_on_frame_picture(frame, posed: np.ndarray, faces: np.ndarray, path: Path, title: str = "") -> Path:
+    """The frame's colour beside its depth, the fitted mesh's outline and surface drawn over both.
+
+    Args:
+        frame: the RGBD frame fitted (:class:`goatlab.capture.frames.RGBDFrame`).
+        posed: (N, 3) fitted vertices in the camera frame, metres; faces: (F, 3).
+    """
+    import cv2
+
+    uv = frame.intrinsics.project(posed)
+    tri = np.round(uv[faces] * 4).astype(np.int32)
+    ok = np.isfinite(uv[faces]).all(axis=(1, 2))
+    cover = np.zeros(frame.depth.shape, np.uint8)
+    cv2.fillPoly(cover, list(tri[ok]), 1, lineType=cv2.LINE_8, shift=2)
+    cover = cv2.morphologyEx(cover, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))  # sub-pixel gaps between triangles
+    edge = cv2.morphologyEx(cover, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
+    tiles = []
+    for base in (frame.color.copy(), _depth_colormap(frame.depth)):
+        tint = base.astype(np.float64)
+        tint[cover > 0] = 0.6 * tint[cover > 0] + 0.4 * np.array([255, 255, 255])
+        tint = tint.astype(np.uint8)
+        tint[edge] = (255, 0, 200)
+        tiles.append(tint)
+    pic = np.concatenate(tiles, axis=1)
+    if title:
+        cv2.putText(pic, title, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 0), 2)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(pic, cv2.COLOR_RGB2BGR))
+    return path

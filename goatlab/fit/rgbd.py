@@ -554,7 +554,7 @@ def silhouette_iou(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> fl
     ok = np.isfinite(uv[faces]).all(axis=(1, 2))
     image = np.zeros((h, w), np.uint8)
     cv2.fillPoly(image, list(tri[ok]), 1, lineType=cv2.LINE_8, shift=2)
-    model = image.astype(bool)
+    model = cv2.morphologyEx(image, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)  # sub-pixel gaps
     # The model's nearest depth per pixel, splatted from its vertices and spread over the gaps.
     zbuf = ndimage.minimum_filter(zbuffer(obs.intrinsics, posed, (h, w)), size=7)
     seen = np.isfinite(obs.depth) & ~(model & (obs.depth < zbuf - OCCLUDED_M) & ~obs.mask)

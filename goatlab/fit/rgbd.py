@@ -397,6 +397,13 @@ class RGBDFit:
         return out
 
 
+# Per-measure error of single-frame fits that the posterior above does not see (the unseen far side,
+# detail outside the shape space): RMS error over synthetic side and oblique frames at 1.5-2.5 m
+# (benchmarks/bench_rgbd.py, initial shape space), added in quadrature. Re-measure after changing the fit.
+MODEL_ERROR_MM = {"body_length": 10.0, "body_height": 6.0, "hip_height": 6.0, "chest_width": 6.0,
+                  "hip_width": 17.0, "chest_girth": 28.0}  # fmt: skip
+
+
 class FrameFitter:
     """Fits frames with one model: holds the vertex subset and the measurement Jacobian, so a sequence
     pays for them once."""
@@ -477,8 +484,9 @@ class FrameFitter:
         return self._dm
 
     def measurement_std(self, params: FitParams, terms: FrameTerms) -> dict[str, float]:
-        """Posterior std (mm) of each measure: Laplace approximation over (betas, log scale) given
-        the depth residuals (their own RMS as the noise) and the N(0, 1) shape prior."""
+        """Standard deviation (mm) of each measure: the Laplace approximation over (betas, log scale)
+        given the depth residuals (their own RMS as the noise) and the N(0, 1) shape prior, plus
+        :data:`MODEL_ERROR_MM` in quadrature (what one view cannot tell: the far side)."""
         pairs = terms.s2m
         k = self.model.num_betas
         if pairs is None or len(pairs.vertex) < 20:
@@ -499,7 +507,7 @@ class FrameFitter:
         cov = np.linalg.inv(jac.T @ jac / noise**2 + prior)
         dm = self.measurement_jacobian()
         var = np.einsum("mi,ij,mj->m", dm, cov, dm)
-        return {key: float(np.sqrt(v)) for key, v in zip(MEASUREMENT_KEYS, var)}
+        return {key: float(np.sqrt(v + MODEL_ERROR_MM[key] ** 2)) for key, v in zip(MEASUREMENT_KEYS, var)}
 
 
 def _measure_vector(model_data, vertices: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ class Aggregate:
     """Measurements over a sequence (mm): robust values, their standard errors, and the frame counts."""
 
     values: dict[str, float]
-    std: dict[str, float]  # standard error of each value: scaled MAD / sqrt(n), floored by the frames' own std
+    std: dict[str, float]  # of each value: the scatter's standard error and the frames' own std, in quadrature
     spread: dict[str, float]  # frame-to-frame scaled MAD
     outliers: dict[str, int]  # frames left out of each measure as outliers
     frames_used: int  # frames whose fit did not fail
@@ -61,9 +61,11 @@ def aggregate_measurements(fits: Sequence[RGBDFit]) -> Aggregate:
         outliers[key] = int((~keep).sum())
         values[key] = float(np.median(x[keep]))
         own = np.array([f.std.get(key, np.nan) for f in good])[keep]
-        own_floor = float(np.nanmedian(own) / np.sqrt(keep.sum())) if np.isfinite(own).any() else 0.0
+        own_std = float(np.nanmedian(own)) if np.isfinite(own).any() else 0.0
         spread[key] = mad
-        std[key] = max(mad / np.sqrt(keep.sum()), own_floor)
+        # Frame-to-frame scatter averages out; each frame's own error (mostly what the view cannot
+        # see, the same in every frame of one camera) does not.
+        std[key] = float(np.hypot(mad / np.sqrt(keep.sum()), own_std))
     return Aggregate(values, std, spread, outliers, len(good), len(fits) - len(good))
 
 

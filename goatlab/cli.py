@@ -406,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/demo", help="folder for the picture")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("ui", help="the browser apps (annotate, rig, ...): `goatlab ui APP --help`; 127.0.0.1 unless --host")
+    p = sub.add_parser("ui", help="the browser apps (annotate, rig, ...; `goatlab ui APP --help`), on 127.0.0.1")
     p.add_argument("app", nargs="?", help="the app (annotate, rig, ...)")
     p.add_argument("args", nargs=argparse.REMAINDER, help="the app's own arguments")
     p.set_defaults(func=cmd_ui)

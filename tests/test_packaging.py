@@ -37,4 +37,5 @@ def test_library_never_imports_ui_or_plugins() -> None:
         for node in ast.walk(ast.parse(path.read_text())):
             mods = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             for m in mods:
-                assert not m.startswith(("goatlab.ui", "goatlab.plugins", "ui", "plugins")), f"{path}: imports {m}"
+                assert m.split(".")[:2] not in (["goatlab", "ui"], ["goatlab", "plugins"]) and m.split(".")[0] not in (
+                    "ui", "plugins"), f"{path}: imports {m}"  # fmt: skip

@@ -8,6 +8,7 @@ target is first kept as ``<stem>.prev<suffix>`` (``goat.landmarks.json`` -> ``go
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -44,13 +45,27 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], kee
         os.umask(umask)
         os.chmod(tmp_name, 0o666 & ~umask)
         if keep_previous and target.exists():
-            os.replace(target, previous_version_path(target))
+            _keep_previous(target)
         os.replace(tmp_name, target)
     except BaseException:
         if os.path.exists(tmp_name):
             os.unlink(tmp_name)
         raise
     return target
+
+
+def _keep_previous(target: Path) -> None:
+    """Copy ``target`` to its previous-version path atomically, leaving ``target`` in place (a hard
+    link where the file system allows it), so readers never find the file missing."""
+    prev = previous_version_path(target)
+    fd, tmp_prev = tempfile.mkstemp(prefix=f".{prev.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    os.unlink(tmp_prev)
+    try:
+        os.link(target, tmp_prev)
+    except OSError:
+        shutil.copy2(target, tmp_prev)
+    os.replace(tmp_prev, prev)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, keep_previous: bool = True) -> Path:

@@ -1,0 +1,381 @@
+"""One annotator's session on one scan: place the 32 landmarks, undo, redo, autosave.
+
+The session keeps the memory and the landmarks file equal at every step: each change (place, mark
+occluded or unsure, undo, redo, import) is written at once, atomically, to ``<scan stem>.landmarks.json``
+beside the scan (the version it replaces kept as ``<stem>.landmarks.prev.json``); a change that
+cannot be saved is taken back and raises. Two sessions never silently overwrite each other:
+
+- a lock file beside the scan (:mod:`goatlab.annotate.lock`) refuses a second session while the
+  first is alive;
+- before every save the file's hash is compared with the one this session last read or wrote, so an
+  edit made underneath (a script, a colleague without goatlab's lock, a restored backup) refuses the
+  save instead of being lost.
+
+Positions are metres in memory (as every goatlab reader returns them) and written in the scan
+file's own unit, so a landmark's numbers match the scan's in any tool.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from goatlab.annotate.dataset import landmarks_path_for
+from goatlab.annotate.lock import DEFAULT_MAX_AGE_H, ScanLock, lock_path_for
+from goatlab.annotate.picking import POINT_PICK_TOLERANCE, pick
+from goatlab.annotate.scan import Scan, load_scan
+from goatlab.io.errors import GoatlabInputError
+from goatlab.io.landmarks import Landmark, LandmarkSet, read_landmarks, read_pp, write_landmarks, write_pp
+from goatlab.model.skeleton import LANDMARK_NAMES
+
+# An imported landmark farther than this from the scan (metres) means the file belongs to another
+# scan or has other units: the import is refused.
+IMPORT_TOLERANCE = 0.02
+
+Proposer = Callable[[Scan, LandmarkSet], Mapping[str, np.ndarray]]
+"""Assisted mode's hook: given the scan and the landmarks placed so far (metres), propose positions
+(name -> (3,) metres) for the others, e.g. by fitting the goat model to the scan."""
+
+
+class ConcurrentEditError(GoatlabInputError):
+    """The landmarks file changed on disk since this session read or wrote it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Change:
+    """One landmark's change: its state before and after (None: not annotated)."""
+
+    name: str
+    before: Landmark | None
+    after: Landmark | None
+
+
+def _file_hash(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except FileNotFoundError:
+        return None
+
+
+class AnnotationSession:
+    """Annotate one scan.
+
+    Args:
+        scan_path: the scan (mesh or point cloud).
+        landmarks_path: its landmarks file (default ``<scan stem>.landmarks.json`` beside it); an
+            existing file is resumed.
+        units: the scan's units (``"m"``, ``"mm"``; None: guessed from its size).
+        holder: the annotator's name for the lock (default: the login name).
+        lock: take the scan's lock file (turn off only for read-only tools and tests).
+        max_lock_age_h: hours after which another session's lock counts as stale.
+
+    Raises:
+        GoatlabInputError: not a scan; a landmarks file written for another scan or unreadable;
+            the scan is locked by a live session (:class:`~goatlab.annotate.lock.ScanLockedError`).
+            Nothing is written then.
+    """
+
+    def __init__(
+        self,
+        scan_path: str | os.PathLike,
+        landmarks_path: str | os.PathLike | None = None,
+        *,
+        units: str | None = None,
+        holder: str | None = None,
+        lock: bool = True,
+        max_lock_age_h: float = DEFAULT_MAX_AGE_H,
+    ) -> None:
+        self.scan = load_scan(scan_path, units)
+        self.landmarks_path = Path(landmarks_path) if landmarks_path is not None else landmarks_path_for(self.scan.path)
+        if self.landmarks_path.resolve() == self.scan.path.resolve():
+            raise GoatlabInputError(f"{self.landmarks_path}: the landmarks file cannot be the scan itself")
+        self._lock = ScanLock(lock_path_for(self.landmarks_path), holder, max_lock_age_h).acquire() if lock else None
+        try:
+            self._landmarks, self._disk_hash = self._read_existing()
+        except BaseException:
+            self.close()
+            raise
+        self._undo: list[list[Change]] = []
+        self._redo: list[list[Change]] = []
+        self.proposals: dict[str, np.ndarray] = {}
+        self.last_placed: str | None = None
+        self.current: str | None = self.next_unplaced()
+
+    # ---- reading -------------------------------------------------------------------------------
+
+    def _read_existing(self) -> tuple[dict[str, Landmark], str | None]:
+        path = self.landmarks_path
+        digest = _file_hash(path)
+        if digest is None:
+            return {}, None
+        landmarks = read_landmarks(path)
+        self._check_scan_name(landmarks.scan, path)
+        return {lm.name: lm for lm in landmarks}, digest
+
+    def _check_scan_name(self, named: str, source: Path) -> None:
+        if named and named != self.scan.path.name:
+            raise GoatlabInputError(
+                f"{source}: written for the scan {named!r}, not {self.scan.path.name!r}; refusing to use it "
+                "(nothing was changed)"
+            )
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The landmarks to annotate, in order."""
+        return LANDMARK_NAMES
+
+    def get(self, name: str) -> Landmark | None:
+        """The landmark's state, or None when it is not annotated yet."""
+        self._check_name(name)
+        return self._landmarks.get(name)
+
+    def landmark_set(self) -> LandmarkSet:
+        """The annotated landmarks (metres), in ``LANDMARK_NAMES`` order."""
+        ordered = [self._landmarks[n] for n in LANDMARK_NAMES if n in self._landmarks]
+        return LandmarkSet(ordered, "m", self.scan.path.name)
+
+    @property
+    def decided(self) -> int:
+        """How many landmarks are placed, unsure or occluded (of :attr:`total`)."""
+        return len(self._landmarks)
+
+    @property
+    def total(self) -> int:
+        return len(LANDMARK_NAMES)
+
+    def next_unplaced(self, after: str | None = None) -> str | None:
+        """The first landmark not annotated, in order after ``after`` (wrapping round), or None."""
+        start = LANDMARK_NAMES.index(after) + 1 if after is not None else 0
+        for k in range(len(LANDMARK_NAMES)):
+            name = LANDMARK_NAMES[(start + k) % len(LANDMARK_NAMES)]
+            if name not in self._landmarks:
+                return name
+        return None
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._redo)
+
+    # ---- editing -------------------------------------------------------------------------------
+
+    def _check_name(self, name: str) -> None:
+        if name not in LANDMARK_NAMES:
+            raise GoatlabInputError(f"unknown landmark {name!r} (see goatlab.model.skeleton.LANDMARK_NAMES)")
+
+    def select(self, name: str) -> None:
+        """Make ``name`` the current landmark (the next click places it, replacing any old position)."""
+        self._check_name(name)
+        self.current = name
+
+    def _target(self, name: str | None) -> str:
+        if name is None:
+            if self.current is None:
+                raise GoatlabInputError("all landmarks are annotated; select one to change it")
+            return self.current
+        self._check_name(name)
+        return name
+
+    def place(self, point: np.ndarray, status: str = "placed", name: str | None = None) -> str:
+        """Place a landmark (default: the current one) at ``point`` and move on to the next unplaced.
+
+        Args:
+            point: (3,) float, metres, on the scan.
+            status: ``"placed"`` or ``"unsure"``.
+            name: the landmark (default :attr:`current`).
+
+        Returns:
+            The name of the landmark placed.
+        """
+        if status not in ("placed", "unsure"):
+            raise GoatlabInputError(f"a placed landmark is 'placed' or 'unsure', not {status!r}")
+        target = self._target(name)
+        self._apply([Change(target, self._landmarks.get(target), Landmark(target, status, np.asarray(point, float)))])
+        self.last_placed = target
+        self.current = self.next_unplaced(target)
+        return target
+
+    def place_at_ray(
+        self, origin: np.ndarray, direction: np.ndarray, tolerance: float = POINT_PICK_TOLERANCE
+    ) -> str | None:
+        """Place the current landmark where a clicked ray (origin, direction; metres) meets the scan.
+
+        Returns:
+            The landmark placed, or None when the ray misses the scan (nothing changes).
+        """
+        point = pick(self.scan, origin, direction, tolerance)
+        return None if point is None else self.place(point)
+
+    def mark_occluded(self, name: str | None = None) -> str:
+        """Mark a landmark (default: the current one) hidden in this scan, and move on."""
+        target = self._target(name)
+        self._apply([Change(target, self._landmarks.get(target), Landmark(target, "occluded"))])
+        self.current = self.next_unplaced(target)
+        return target
+
+    def toggle_unsure(self, name: str | None = None) -> str:
+        """Flip a placed landmark between "placed" and "unsure".
+
+        ``name`` defaults to the current landmark when it has a position, else to the one placed last
+        (the click just made, which moved the current landmark on).
+
+        Returns:
+            The landmark changed.
+        """
+        if name is None:
+            held = self.current is not None and self.current in self._landmarks
+            name = self.current if held else self.last_placed
+        if name is None:
+            raise GoatlabInputError("place a landmark first: only a placed landmark can be unsure")
+        self._check_name(name)
+        before = self._landmarks.get(name)
+        if before is None or before.position is None:
+            raise GoatlabInputError(f"{name} has no position: place it first (only a placed landmark can be unsure)")
+        status = "placed" if before.status == "unsure" else "unsure"
+        self._apply([Change(name, before, Landmark(name, status, before.position))])
+        return name
+
+    def undo(self) -> str | None:
+        """Take back the last change; returns the landmark it concerned (now current), or None."""
+        if not self._undo:
+            return None
+        changes = self._undo[-1]
+        self._write_state({c.name: c.before for c in changes})
+        self._redo.append(self._undo.pop())
+        self.current = changes[0].name
+        return changes[0].name
+
+    def redo(self) -> str | None:
+        """Make the last undone change again; returns the landmark it concerned, or None."""
+        if not self._redo:
+            return None
+        changes = self._redo[-1]
+        self._write_state({c.name: c.after for c in changes})
+        self._undo.append(self._redo.pop())
+        self.current = self.next_unplaced(changes[-1].name)
+        return changes[0].name
+
+    def _apply(self, changes: list[Change]) -> None:
+        self._write_state({c.name: c.after for c in changes})
+        self._undo.append(changes)
+        self._redo.clear()
+
+    def _write_state(self, new: Mapping[str, Landmark | None]) -> None:
+        """Set landmarks and save; on a failed save, restore them and raise."""
+        old = dict(self._landmarks)
+        for name, lm in new.items():
+            if lm is None:
+                self._landmarks.pop(name, None)
+            else:
+                self._landmarks[name] = lm
+        try:
+            self._save()
+        except BaseException:
+            self._landmarks = old
+            raise
+
+    def _save(self) -> None:
+        if self._lock is not None:
+            self._lock.refresh()
+        if _file_hash(self.landmarks_path) != self._disk_hash:
+            raise ConcurrentEditError(
+                f"{self.landmarks_path}: changed on disk since this session read it (another annotator or "
+                "program?); this change was not saved and the file was left as it is. Reopen the scan."
+            )
+        write_landmarks(self.landmarks_path, self.landmark_set().in_units(self.scan.units))
+        self._disk_hash = _file_hash(self.landmarks_path)
+
+    # ---- MeshLab PickPoints -------------------------------------------------------------------
+
+    def import_pp(self, path: str | os.PathLike) -> int:
+        """Replace the annotation by a MeshLab ``.pp`` file's (one undoable step).
+
+        The file's coordinates are read in the scan's units. Landmarks the file lacks become
+        unannotated.
+
+        Returns:
+            The number of landmarks read.
+
+        Raises:
+            GoatlabInputError: unreadable file, unknown names, a file picked on another scan, or
+                points off the scan (other units?); nothing changes then.
+        """
+        p = Path(path)
+        imported = read_pp(p, units=self.scan.units)
+        self._check_scan_name(imported.scan, p)
+        placed = imported.placed_positions()
+        if placed:
+            _, distance = self.scan.closest_points(np.stack(list(placed.values())))
+            far = [f"{n} ({d * 1e3:.0f} mm)" for n, d in zip(placed, distance) if d > IMPORT_TOLERANCE]
+            if far:
+                raise GoatlabInputError(
+                    f"{p}: {len(far)} landmarks lie off the scan: {', '.join(far[:4])}"
+                    f"{' ...' if len(far) > 4 else ''}; is it another scan's, or in other units?"
+                )
+        changes = [
+            Change(n, self._landmarks.get(n), imported[n] if n in imported else None)
+            for n in LANDMARK_NAMES
+            if (n in imported) or (n in self._landmarks)
+        ]
+        if changes:
+            self._apply(changes)
+        self.current = self.next_unplaced()
+        return len(imported)
+
+    def export_pp(self, path: str | os.PathLike) -> Path:
+        """Write the annotation as a MeshLab ``.pp`` file in the scan's units (an existing file is
+        kept as ``<stem>.prev.pp``)."""
+        p = Path(path)
+        if p.suffix.lower() != ".pp":  # nor, then, the scan or its landmarks file
+            raise GoatlabInputError(f"{p}: a PickPoints file ends in .pp")
+        return write_pp(p, self.landmark_set().in_units(self.scan.units))
+
+    # ---- assisted mode --------------------------------------------------------------------------
+
+    def propose(self, proposer: Proposer) -> dict[str, np.ndarray]:
+        """Ask ``proposer`` for the landmarks not annotated yet, snapped onto the scan.
+
+        The proposals are kept in :attr:`proposals` (name -> (3,) metres) until accepted with
+        :meth:`accept_proposals`; annotated landmarks are never proposed over.
+        """
+        offered = proposer(self.scan, self.landmark_set())
+        names = [n for n in LANDMARK_NAMES if n in offered and n not in self._landmarks]
+        if not names:
+            self.proposals = {}
+            return {}
+        snapped, _ = self.scan.closest_points(np.stack([np.asarray(offered[n], float) for n in names]))
+        self.proposals = dict(zip(names, snapped))
+        return dict(self.proposals)
+
+    def accept_proposals(self, names: Iterable[str] | None = None) -> list[str]:
+        """Place proposed landmarks (default: all of them) as one undoable step; returns their names."""
+        chosen = [n for n in (self.proposals if names is None else names) if n in self.proposals]
+        changes = [Change(n, self._landmarks.get(n), Landmark(n, "placed", self.proposals[n])) for n in chosen]
+        if changes:
+            self._apply(changes)
+        for n in chosen:
+            del self.proposals[n]
+        self.current = self.next_unplaced()
+        return chosen
+
+    # ---- closing -------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Release the scan's lock (the landmarks are saved already)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def __enter__(self) -> AnnotationSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,101 @@
+"""Screenshots of the browser apps for the docs: ``docs/img/ui_annotate.png`` and ``docs/img/ui_rig.png``.
+
+Runs each app on 127.0.0.1 on sample data copied to a temporary folder (nothing in the repository is
+changed but the two pictures) and photographs it in headless chromium (``goatlab.ui.common.Browser``):
+the annotate app half way through a scan (its first landmarks taken from the sample's ground truth,
+one marked unsure), the rig app with the right elbow selected, bent, and its weights as a heat map.
+
+    .venv/bin/python scripts/screenshots.py [--out docs/img]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from goatlab.ui.annotate import AnnotateApp
+from goatlab.ui.common import Browser, free_port, start_server, wait_for
+from goatlab.ui.rig import RigApp
+
+from goatlab.io.landmarks import LandmarkSet, read_landmarks, write_landmarks
+from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, load_model
+
+REPO = Path(__file__).resolve().parents[1]
+FRAME = REPO / "sample_data" / "synth" / "goat_000" / "standing_00"
+ANNOTATED = 20  # landmarks already placed in the annotate picture
+
+
+def _settle(browser: Browser, page, seconds: float = 2.0) -> None:
+    """Close the notifications, then wait until the software renderer's frames stop changing
+    (labels appear late: their font loads after the scene)."""
+    time.sleep(seconds)
+    browser.dismiss_notifications(page)
+    last = browser.canvas_pixels(page)
+
+    def still() -> bool:
+        nonlocal last
+        time.sleep(1.0)
+        now = browser.canvas_pixels(page)
+        same, last = np.array_equal(now, last), now
+        return same
+
+    wait_for(still, 30, "the view to settle", every=0.0)
+
+
+def annotate_picture(browser: Browser, work: Path, out: Path) -> Path:
+    frame = work / "synth" / "goat_000" / "standing_00"
+    frame.mkdir(parents=True)
+    shutil.copy(FRAME / "scan.ply", frame / "scan.ply")
+    truth = read_landmarks(FRAME / "scan.landmarks.json")
+    kept = [lm for lm in truth if lm.name in LANDMARK_NAMES[:ANNOTATED]]
+    kept = [lm if lm.name != "withers" else type(lm)(lm.name, "unsure", lm.position) for lm in kept]
+    write_landmarks(frame / "scan.landmarks.json", LandmarkSet(kept, "m", "scan.ply"))
+    server = start_server(port=free_port())
+    try:
+        app = AnnotateApp(server, work / "synth", "annotator", None, DEFAULT_MODEL_PATH)
+        page, client = browser.open(server)
+        view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view")
+        page.get_by_role("button", name="Open").click()
+        wait_for(lambda: view.session, 30, "the scan to open")
+        wait_for(lambda: view.gui.picture.image.shape[0] > 8, 60, "the reference picture")
+        _settle(browser, page, 6.0)
+        page.screenshot(path=str(out))
+        page.close()
+    finally:
+        server.stop()
+    return out
+
+
+def rig_picture(browser: Browser, out: Path) -> Path:
+    server = start_server(port=free_port())
+    try:
+        app = RigApp(server, load_model(DEFAULT_MODEL_PATH), DEFAULT_MODEL_PATH, selected="elbow_r")
+        page, _ = browser.open(server)
+        pose = np.zeros_like(app.pose)
+        pose[app.selected, 1] = np.radians(45)
+        app.set_pose(pose)
+        _settle(browser, page, 6.0)
+        page.screenshot(path=str(out))
+        page.close()
+    finally:
+        server.stop()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(REPO / "docs" / "img"), help="folder for the PNGs")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with Browser(width=1440, height=860) as browser, tempfile.TemporaryDirectory() as work:
+        print(annotate_picture(browser, Path(work), out / "ui_annotate.png"))
+        print(rig_picture(browser, out / "ui_rig.png"))
+
+
+if __name__ == "__main__":
+    main()

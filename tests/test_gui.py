@@ -1,0 +1,145 @@
+"""The viser apps: `goatlab ui` finds them through entry points; in headless chromium (WebGL in
+software) the annotate app places a landmark where the scan is clicked and the rig app deforms the
+goat around a moved joint. The browser tests skip, saying why, without /usr/bin/chromium or playwright."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from goatlab.ui.common import Browser, chromium_missing, free_port, is_loopback, start_server, wait_for
+
+from goatlab.annotate.picking import ray_mesh_hit
+from goatlab.cli import main as cli_main
+from goatlab.io.errors import GoatlabInputError
+from goatlab.io.landmarks import read_landmarks
+from goatlab.model import DEFAULT_MODEL_PATH, load_model
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_SCAN = REPO / "sample_data" / "synth" / "goat_000" / "standing_00" / "scan.ply"
+needs_browser = pytest.mark.skipif(chromium_missing() is not None, reason=f"no headless browser: {chromium_missing()}")
+
+
+def test_ui_command_finds_apps_through_entry_points(capsys) -> None:
+    assert cli_main(["ui"]) == 0 and "annotate, live, rig, studio" in capsys.readouterr().out
+    assert cli_main(["ui", "nosuch"]) == 2 and "unknown app 'nosuch'" in capsys.readouterr().err
+    missing = [app for app in ("studio", "live") if importlib.util.find_spec(f"goatlab.ui.{app}") is None]
+    for app in missing[:1]:  # a reserved app whose module is not written yet
+        assert cli_main(["ui", app]) == 2 and "not part of this installation" in capsys.readouterr().err
+    ui = [sys.executable, "-m", "goatlab.cli", "ui"]
+    r = subprocess.run([*ui, "annotate", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "--port" in r.stdout and "--host" in r.stdout and "data" in r.stdout
+    r = subprocess.run([*ui, "annotate", "/no/such/folder"], capture_output=True, text=True)
+    assert r.returncode == 2 and "no such scan file or folder" in r.stderr
+
+
+def test_servers_stay_on_this_machine_unless_told(capsys) -> None:
+    assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.20")
+    server = start_server("0.0.0.0", free_port())
+    server.stop()
+    assert "warning: serving on 0.0.0.0" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with Browser(width=900, height=640) as b:  # small: WebGL draws in software
+        yield b
+
+
+def _saved(path: Path) -> dict[str, str]:
+    """Landmark name -> status in the file; empty while it is absent (atomic_write keeps the replaced
+    version by renaming it first, so for an instant during a save there is no file)."""
+    try:
+        return {lm.name: lm.status for lm in read_landmarks(path)}
+    except GoatlabInputError:
+        return {}
+
+
+def _drawn(pixels: np.ndarray) -> bool:
+    """Whether the canvas shows something (not a blank, single-colour view)."""
+    return float(pixels.astype(float).std()) > 8.0
+
+
+@needs_browser
+def test_annotate_places_the_clicked_point(browser, tmp_path) -> None:
+    from goatlab.ui.annotate import AnnotateApp
+
+    frame = tmp_path / "synth" / "goat_000" / "standing_00"
+    frame.mkdir(parents=True)
+    shutil.copy(SAMPLE_SCAN, frame / "scan.ply")  # without its ground-truth landmarks
+    server = start_server(port=free_port())
+    page = None
+    try:
+        app = AnnotateApp(server, tmp_path / "synth", "tester", None, DEFAULT_MODEL_PATH, tmp_path / "cache")
+        page, client = browser.open(server)
+        view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
+        page.get_by_role("button", name="Open").click()
+        session = wait_for(lambda: view.session, 30, "the scan to open")
+        wait_for(lambda: _drawn(browser.canvas_pixels(page)), 40, "the scan to be drawn", every=0.5)
+        page.get_by_role("button", name="Unsure").click()  # nothing placed yet: refused, visibly
+        page.get_by_text("only a placed landmark can be unsure").first.wait_for(timeout=20_000)
+        # The app aims the camera at the scan's box; the view's centre ray is the camera's axis.
+        camera = client.camera
+        expected = ray_mesh_hit(session.scan.mesh, camera.position, camera.look_at - camera.position)
+        assert expected is not None
+        browser.click_canvas(page, 0.5, 0.5)
+        landmarks = frame / "scan.landmarks.json"
+        wait_for(lambda: _saved(landmarks), 20, "the landmarks file")
+        saved = read_landmarks(landmarks)
+        assert saved.scan == "scan.ply" and saved.names == ("nose",)
+        assert np.linalg.norm(saved["nose"].position - expected) < 0.01
+        page.get_by_role("button", name="Occluded").click()
+        wait_for(lambda: _saved(landmarks).get("eye_l") == "occluded", 20, "eye_l to be marked occluded")
+        assert session.current == "eye_r"
+        page.get_by_role("button", name="Undo").click()
+        wait_for(lambda: _saved(landmarks) == {"nose": "placed"}, 20, "the undo")
+        assert (frame / "scan.landmarks.lock").exists()
+    finally:
+        if page is not None:
+            page.close()  # a page left open would go on drawing in software, slowing what follows
+        server.stop()
+    wait_for(lambda: not (frame / "scan.landmarks.lock").exists(), 10, "the lock to be released")
+
+
+@needs_browser
+def test_rig_deforms_around_a_moved_joint_and_saves_a_new_version(browser, tmp_path) -> None:
+    from goatlab.ui.rig import RigApp
+
+    model_path = tmp_path / "goat_model.npz"
+    shutil.copy(DEFAULT_MODEL_PATH, model_path)
+    server = start_server(port=free_port())
+    page = None
+    try:
+        app = RigApp(server, load_model(model_path), model_path, selected="elbow_r")
+        page, _ = browser.open(server)
+        wait_for(lambda: _drawn(browser.canvas_pixels(page)), 40, "the goat to be drawn", every=0.5)
+        browser.dismiss_notifications(page)
+        joint = app.selected
+        pose = np.zeros_like(app.pose)
+        pose[joint, 1] = np.radians(50)
+        app.set_pose(pose)
+        assert app.gui.pose[1].value == 50  # the sliders show the selected joint's pose
+        time.sleep(1.0)
+        bent_pixels, bent = browser.canvas_pixels(page), app.vertices.copy()
+        app.move_joint(joint, app.posed_joints[joint] + [0.0, 0.0, 0.03])  # what the gizmo does at release
+        assert np.abs(app.vertices - bent).max() > 0.01  # the forearm swings about the new pivot
+        wait_for(lambda: np.abs(browser.canvas_pixels(page).astype(int) - bent_pixels).max() > 50, 20,
+                 "the moved goat to be drawn", every=0.5)  # fmt: skip
+        page.get_by_role("button", name="Save model").click()  # rebinds first
+        path = tmp_path / "goat_model.v2.npz"
+        wait_for(lambda: path.exists() and app.gui.messages.content.startswith("Saved"), 30, "the saved model")
+        saved = load_model(path)
+        original = load_model(model_path)
+        assert not np.array_equal(saved.weights, original.weights)
+        assert np.array_equal(original.J_regressor, load_model(DEFAULT_MODEL_PATH).J_regressor)
+    finally:
+        if page is not None:
+            page.close()
+        server.stop()

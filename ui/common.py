@@ -1,0 +1,247 @@
+"""Pieces the viser apps share, and the headless-chromium driver of their browser tests and screenshots.
+
+- :func:`start_server`: a viser server on 127.0.0.1 unless another host is asked for, with a warning
+  then (the apps have no login: anyone who reaches the port can edit);
+- :func:`guarded`: a callback wrapper that shows errors in the browser (a notification and the
+  app's status panel) instead of losing them in the server's log;
+- :func:`colored_mesh_glb`: a mesh with per-vertex colours (and transparency) for the scene;
+- :class:`Browser`: headless Debian chromium through playwright, for tests and ``scripts/screenshots.py``.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import ipaddress
+import logging
+import socket
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+import viser
+
+from goatlab.io.errors import GoatlabInputError
+
+log = logging.getLogger(__name__)
+
+LOOPBACK = "127.0.0.1"
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is only reachable from this machine (127.x, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def start_server(host: str = LOOPBACK, port: int = 8080, label: str | None = None) -> viser.ViserServer:
+    """Start a viser server; warn on stderr when it is reachable from other machines."""
+    if not is_loopback(host):
+        print(f"warning: serving on {host}:{port}: anyone who can reach this machine on the network can open "
+              "the app and change files (there is no login); use the default 127.0.0.1 unless you mean to "
+              "share it on a trusted farm network", file=sys.stderr)  # fmt: skip
+    return viser.ViserServer(host=host, port=port, label=label, verbose=False)
+
+
+def serve_forever(server: viser.ViserServer) -> None:
+    """Block until interrupted (Ctrl-C), then stop the server."""
+    print(f"open http://{server.get_host()}:{server.get_port()} in a browser (Ctrl-C to stop)")
+    try:
+        while True:
+            time.sleep(3600.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+
+
+def notify(target: viser.ClientHandle | viser.ViserServer, title: str, body: str, error: bool = False) -> None:
+    """A notification in one client's browser (a ClientHandle) or in every connected one (the server)."""
+    clients = list(target.get_clients().values()) if isinstance(target, viser.ViserServer) else [target]
+    for client in clients:
+        client.add_notification(title, body, color="red" if error else "green",
+                                auto_close_seconds=None if error else 4.0)  # fmt: skip
+
+
+def guarded(report: Callable[[str], None]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorate a GUI callback so that its errors reach the user through ``report(message)``.
+
+    A :class:`GoatlabInputError` is the user's problem (its one-line message is shown as it is);
+    anything else is a bug, shown with its type and logged with the traceback.
+    """
+
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return fn(*args, **kwargs)
+            except GoatlabInputError as e:
+                report(str(e))
+            except Exception as e:  # a GUI must stay up; the traceback goes to the log
+                log.exception("%s failed", fn.__name__)
+                report(f"internal error ({type(e).__name__}: {e}); see the server's log")
+            return None
+
+        return wrapper
+
+    return decorate
+
+
+def heat_colors(values: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of values in [0, 1]: bone grey at 0 through orange to deep red at 1."""
+    stops = np.array([[0.70, 0.68, 0.63], [0.99, 0.75, 0.30], [0.90, 0.25, 0.10], [0.55, 0.0, 0.10]])
+    x = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0) * (len(stops) - 1)
+    i = np.minimum(x.astype(int), len(stops) - 2)
+    f = (x - i)[:, None]
+    return np.round(255 * ((1 - f) * stops[i] + f * stops[i + 1])).astype(np.uint8)
+
+
+def colored_mesh_glb(
+    vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray, alpha: float | np.ndarray | None = None
+) -> bytes:
+    """A binary glTF of a mesh with per-vertex colours, smooth normals, and optional transparency.
+
+    Args:
+        vertices: (N, 3) float, metres.
+        faces: (F, 3) int.
+        colors: (N, 3) uint8 sRGB (as scans and pictures store them).
+        alpha: None for opaque; else the opacity (0-1), one for all or (N,) per vertex (an
+            alpha-blended material).
+    """
+    import pygltflib
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False)
+    srgb = np.asarray(colors, np.float64) / 255.0
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)  # glTF colours are linear
+    a = np.broadcast_to(1.0 if alpha is None else np.asarray(alpha, np.float64), (len(colors),))
+    rgba = np.round(255 * np.clip(np.concatenate([linear, a[:, None]], axis=1), 0, 1)).astype(np.uint8)
+    mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=rgba)
+    data = mesh.export(file_type="glb", include_normals=True)
+    if alpha is None:
+        return data
+    gltf = pygltflib.GLTF2.load_from_bytes(data)
+    gltf.materials = [pygltflib.Material(
+        pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(metallicFactor=0.0, roughnessFactor=0.8),
+        alphaMode=pygltflib.BLEND,
+    )]  # fmt: skip
+    for primitive in gltf.meshes[0].primitives:
+        primitive.material = 0
+    return b"".join(gltf.save_to_bytes())
+
+
+def load_png(path: str | Path) -> np.ndarray:
+    """(H, W, 3) uint8 pixels of a PNG file."""
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGB"))
+
+
+def look_at_box(
+    camera: viser.CameraHandle,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    direction: tuple[float, float, float] = (0.25, -1.0, 0.3),
+) -> None:
+    """Aim a client's camera at a box (corners ``lo``, ``hi``, metres) from ``direction``, +Z up.
+
+    The distance fits the box's diagonal into the camera's vertical field of view.
+    """
+    center = (np.asarray(lo, float) + np.asarray(hi, float)) / 2.0
+    radius = float(np.linalg.norm(np.asarray(hi, float) - np.asarray(lo, float))) / 2.0
+    d = np.asarray(direction, dtype=np.float64)
+    d /= np.linalg.norm(d)
+    distance = 1.1 * radius / np.tan(float(camera.fov) / 2.0)
+    camera.up_direction = (0.0, 0.0, 1.0)
+    camera.position = tuple(center + distance * d)
+    camera.look_at = tuple(center)
+
+
+def chromium_missing() -> str | None:
+    """Why the browser driver cannot run here (None when it can)."""
+    if not CHROMIUM.is_file():
+        return f"{CHROMIUM} is not installed (Debian's chromium: apt-get install chromium)"
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "playwright is not installed (pip install playwright)"
+    return None
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 just now."""
+    with socket.socket() as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+class Browser:
+    """Headless chromium (Debian's, WebGL in software) driving a viser app through playwright.
+
+    Use as a context manager; :meth:`open` loads the app and waits until viser's client connected.
+    """
+
+    def __init__(self, width: int = 1280, height: int = 800) -> None:
+        self.viewport = {"width": width, "height": height}
+
+    def __enter__(self) -> Browser:
+        from playwright.sync_api import sync_playwright
+
+        self._pw = sync_playwright().start()
+        self.browser = self._pw.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=["--no-sandbox", "--disable-gpu"]
+        )
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.browser.close()
+        self._pw.stop()
+
+    def open(self, server: viser.ViserServer, timeout: float = 30.0) -> tuple[Any, viser.ClientHandle]:
+        """A new page on the app; returns (playwright page, the viser client it became)."""
+        before = set(server.get_clients())
+        page = self.browser.new_page(viewport=self.viewport)
+        page.goto(f"http://{server.get_host()}:{server.get_port()}")
+        page.wait_for_selector("canvas", timeout=timeout * 1e3)
+        client = wait_for(lambda: next((c for i, c in server.get_clients().items() if i not in before), None),
+                          timeout, "the browser to connect")  # fmt: skip
+        return page, client
+
+    @staticmethod
+    def dismiss_notifications(page: Any) -> None:
+        """Close the notifications shown (viser's "software WebGL" one, the app's own)."""
+        page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton').forEach(b => b.click())")
+        page.wait_for_timeout(600)  # the closing animation
+
+    @staticmethod
+    def canvas_pixels(page: Any) -> np.ndarray:
+        """(H, W, 3) uint8 screenshot of the 3D view (the WebGL canvas)."""
+        from PIL import Image
+
+        png = page.locator("canvas").first.screenshot()
+        return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+    @staticmethod
+    def click_canvas(page: Any, u: float, v: float) -> None:
+        """Click the 3D view at (u, v), fractions of its width and height from the top left."""
+        box = page.locator("canvas").first.bounding_box()
+        page.mouse.click(box["x"] + u * box["width"], box["y"] + v * box["height"])
+
+
+def wait_for(probe: Callable[[], Any], timeout: float, what: str, every: float = 0.05) -> Any:
+    """Poll ``probe()`` until it returns something truthy; raise TimeoutError naming ``what``."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = probe()
+        if value:
+            return value
+        time.sleep(every)
+    raise TimeoutError(f"waited {timeout:.0f} s for {what}")

@@ -264,3 +264,33 @@ def test_reference_picture_is_drawn_once_and_cached(tmp_path) -> None:
     red = (image[..., 0] > 180) & (image[..., 1] < 60) & (image[..., 2] < 60)
     assert red.sum() > 20  # the landmark's dot
     assert reference_pictures(DEFAULT_MODEL_PATH, ["withers"], tmp_path)["withers"].stat().st_mtime_ns == stamp
+
+
+def test_assisted_mode_proposes_and_accepts(tmp_path):
+    """The model proposer fills in the landmarks not placed; placing one by hand replaces its proposal."""
+    import shutil
+
+    from goatlab.annotate.session import AnnotationSession
+    from goatlab.fit.assist import model_proposer
+    from goatlab.io.landmarks import read_landmarks
+    from goatlab.model import GoatModel
+
+    from conftest import REPO
+
+    src = REPO / "sample_data" / "synth" / "goat_001" / "standing_00"
+    shutil.copy(src / "scan.ply", tmp_path / "scan.ply")
+    truth = read_landmarks(src / "scan.landmarks.json")
+    session = AnnotationSession(tmp_path / "scan.ply", lock=False)
+    seen = [lm.name for lm in truth if lm.position is not None]
+    seeds, by_hand = seen[:6], seen[-1]
+    for name in seeds:
+        session.place(truth[name].position, name=name)
+    offered = session.propose(model_proposer(GoatModel.load()))
+    assert len(offered) > 20 and not set(seeds) & set(offered)
+    session.place(truth[by_hand].position, name=by_hand)  # moved by hand
+    assert by_hand not in session.proposals
+    accepted = session.accept_proposals()
+    saved = read_landmarks(tmp_path / "scan.landmarks.json")
+    assert set(accepted) <= set(saved.names) and saved[by_hand].position is not None
+    errors = [np.linalg.norm(saved[n].position - truth[n].position) for n in accepted if truth[n].position is not None]
+    assert np.median(errors) < 0.01

@@ -29,9 +29,10 @@ import viser
 from goatlab.annotate.dataset import ScanStatus, list_scans, scan_status
 from goatlab.annotate.lock import default_holder
 from goatlab.annotate.reference import landmark_label, landmark_region, reference_pictures
-from goatlab.annotate.session import AnnotationSession
+from goatlab.annotate.session import AnnotationSession, Proposer
+from goatlab.fit.assist import model_proposer
 from goatlab.io.errors import GoatlabInputError
-from goatlab.model import DEFAULT_MODEL_PATH
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
 from goatlab.model.skeleton import LANDMARK_NAMES
 from goatlab.ui.common import colored_mesh_glb, guarded, load_png, look_at_box, notify, serve_forever, start_server
 
@@ -39,6 +40,7 @@ log = logging.getLogger(__name__)
 
 SCAN_COLOR = (200, 190, 172)  # a scan without colours: the colour of a Saanen's coat in barn light
 STATUS_COLORS = {"placed": (30, 150, 60), "unsure": (245, 150, 0), "selected": (220, 20, 110)}
+PROPOSAL_COLOR = (40, 120, 240)
 MARKER_RADIUS = 0.007  # metres
 LABEL_OFFSET = 0.03  # metres off the surface
 LABEL_FACING = -0.3  # a name shows while cos(normal, toward the camera) is above this
@@ -117,6 +119,8 @@ class AnnotatorView:
             landmark = gui.add_dropdown("Select", [_option(n, None) for n in LANDMARK_NAMES],
                                         hint="pick a landmark to place it again")  # fmt: skip
             actions = gui.add_button_group("Actions", ("Occluded", "Unsure", "Undo", "Redo"))
+        with gui.add_folder("Assist"):
+            assist = gui.add_button_group("Proposals", ("Propose", "Accept all", "Reject current"))
         with gui.add_folder("MeshLab .pp", expand_by_default=False):
             pp_file = gui.add_text("File", initial_value="", hint="relative paths are beside the scan")
             pp_buttons = gui.add_button_group("PickPoints", ("Import", "Export"))
@@ -128,6 +132,7 @@ class AnnotatorView:
         landmark.on_update(safe(lambda _: self.select(landmark.value.split(" ")[0])))
         actions.on_click(safe(lambda event: self.action(event.target.value)))
         pp_buttons.on_click(safe(lambda event: self.pp(event.target.value)))
+        assist.on_click(safe(lambda event: self.assist(event.target.value)))
         client.scene.on_click()(safe(lambda event: self.click(event.ray_origin, event.ray_direction)))
         client.camera.on_update(safe(lambda _: self.face_labels()))
 
@@ -244,6 +249,21 @@ class AnnotatorView:
             else:
                 self.info(f"Exported {session.decided} landmarks to {session.export_pp(path)}.")
 
+    def assist(self, what: str) -> None:
+        """Assisted mode: propose the landmarks not annotated yet from a fit of the model, accept them
+        all, or reject the current one's (placing a landmark by hand replaces its proposal)."""
+        with self._lock:
+            session = self._need_session()
+            if what == "Propose":
+                self.info("Fitting the goat model to the landmarks placed so far and the scan ...")
+                offered = session.propose(self.app.proposer())
+                self.info(f"{len(offered)} landmarks proposed (blue). Accept all, place any by hand, or reject one.")
+            elif what == "Accept all":
+                self.info(f"Accepted {len(session.accept_proposals())} proposals.")
+            elif not session.reject_proposal():
+                self.info("The current landmark has no proposal.")
+            self.refresh()
+
     # ---- display --------------------------------------------------------------------------------
 
     def refresh(self) -> None:
@@ -264,6 +284,9 @@ class AnnotatorView:
             label = scene.add_label(f"/landmarks/{lm.name}_label", lm.name, font_screen_scale=0.85,
                                     anchor=LABEL_ANCHORS[lm.name[-2:]], position=tuple(at))  # fmt: skip
             labels.append((label, at, normals[k]))
+        for name, p in session.proposals.items():
+            scene.add_icosphere(f"/landmarks/proposed_{name}", radius=0.8 * MARKER_RADIUS, color=PROPOSAL_COLOR,
+                                position=tuple(p), cast_shadow=False)  # fmt: skip
         self._labels = labels
         self.face_labels()
         counts = {s: sum(lm.status == s for lm in session.landmark_set()) for s in ("placed", "unsure", "occluded")}
@@ -315,10 +338,18 @@ class AnnotateApp:
                  model: Path, cache_dir: Path | None = None) -> None:  # fmt: skip
         self.data, self.annotator, self.units = data, annotator, units
         self.pictures = ReferencePictures(model, cache_dir)
+        self.model_path = model
+        self._proposer: Proposer | None = None
         self.views: dict[int, AnnotatorView] = {}
         server.scene.set_up_direction("+z")
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
+
+    def proposer(self) -> Proposer:
+        """The assisted-mode proposer (the goat model, loaded on first use)."""
+        if self._proposer is None:
+            self._proposer = model_proposer(GoatModel.load(self.model_path))
+        return self._proposer
 
     def _connect(self, client: viser.ClientHandle) -> None:
         self.views[client.client_id] = AnnotatorView(self, client)

@@ -199,6 +199,7 @@ class AnnotationSession:
             raise GoatlabInputError(f"a placed landmark is 'placed' or 'unsure', not {status!r}")
         target = self._target(name)
         self._apply([Change(target, self._landmarks.get(target), Landmark(target, status, np.asarray(point, float)))])
+        self.proposals.pop(target, None)  # placed by hand: the proposal was moved
         self.last_placed = target
         self.current = self.next_unplaced(target)
         return target
@@ -354,6 +355,10 @@ class AnnotationSession:
         snapped, _ = self.scan.closest_points(np.stack([np.asarray(offered[n], float) for n in names]))
         self.proposals = dict(zip(names, snapped))
         return dict(self.proposals)
+
+    def reject_proposal(self, name: str | None = None) -> bool:
+        """Drop the proposal of ``name`` (default: the current landmark); whether there was one."""
+        return self.proposals.pop(self._target(name), None) is not None
 
     def accept_proposals(self, names: Iterable[str] | None = None) -> list[str]:
         """Place proposed landmarks (default: all of them) as one undoable step; returns their names."""

@@ -27,9 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from goatlab.eval import metrics as M
 from goatlab.fit.batch import Job, discover_scans, run_batch
 from goatlab.fit.register import register_job
 from goatlab.fit.shape_space import learn_shape_space, rest_shapes_from_fits
+from goatlab.io.meshes import load_mesh
 from goatlab.model import DEFAULT_MODEL_PATH, load_model, save_model
 from goatlab.synth.dataset import SynthConfig, write_dataset
 
@@ -51,7 +53,7 @@ def register_all(entries, out: Path, model: Path | None, workers: int | None) ->
     jobs = [Job(f"{e.goat_id}/{e.frame_id}", out / e.goat_id / e.frame_id,
                 {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": None if model is None else str(model),
                  "goat_id": e.goat_id, "frame_id": e.frame_id}) for e in entries]  # fmt: skip
-    results = run_batch(jobs, register_job, workers=workers)
+    results = run_batch(jobs, register_job, workers=workers, progress=False)
     rows = []
     for r in results:
         if r.status == "failed":
@@ -107,6 +109,10 @@ def main() -> None:
               "learned space": learned}  # fmt: skip
     for split, test in (("in-shape", in_shape), ("out-of-shape", out_shape)):
         print(f"{split} ({len(test)} scans):")
+        floor = [M.mesh_to_scan(load_mesh(e.scan.parent / "gt" / "mesh.ply", units="m"), load_mesh(e.scan, units="m"))
+                 for e in test]  # fmt: skip
+        print(f"  {'true surface':<16} mesh-to-scan {np.mean(floor):6.2f} +- {np.std(floor):5.2f} "
+              "(the floor of this metric: what the scan's holes cost a perfect fit)")  # fmt: skip
         for name, model in models.items():
             tag = name.replace(" ", "_")
             rows = register_all(test, args.data / f"fits_{split}_{tag}", model, args.workers)

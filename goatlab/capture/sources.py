@@ -1,0 +1,167 @@
+"""Where RGBD frames come from: one way to read a frame folder, a folder of them, a synthetic frame's
+views, an Azure Kinect recording, or (through a plugin) a live camera.
+
+:func:`open_source` picks the reader from the path:
+
+- a **frame folder** (``intrinsics.json``, ``depth.png``, ...; :mod:`goatlab.capture.frames`): one frame,
+  named after the folder;
+- a **synthetic dataset frame** (a folder with ``views/<camera>/`` frame folders,
+  ``shared/spec/interfaces.md``): one frame per camera, named after it, sorted;
+- a **folder of frame folders**: its sub-folders that are frame folders, sorted by name;
+- an **Azure Kinect recording** (``.mkv``, :mod:`goatlab.capture.recording`): its captures, named
+  by index (``00000``, ``00001``, ...), with timestamps.
+
+Every source is a :class:`FrameSource`: iterating gives :class:`NamedFrame` objects, ``close()``
+releases it, and ``with`` closes it. The sources here also have ``len()`` and :meth:`frame`; a
+live camera (the ``goatlab.plugins`` source plugins) has neither, its frames never end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+from goatlab.capture.frames import INTRINSICS_FILE, RGBDFrame, read_frame
+from goatlab.capture.recording import RecordedFrame, Recording, open_recording
+from goatlab.io.errors import GoatlabInputError
+
+VIEWS_FOLDER = "views"
+RECORDING_SUFFIX = ".mkv"
+
+
+@dataclasses.dataclass(eq=False)
+class NamedFrame:
+    """A frame of a source.
+
+    Attributes:
+        name: unique within its source (a folder or camera name, a capture index), usable as a folder name.
+        frame: the RGBD frame.
+        timestamp_s: capture time in seconds on the source's clock; None when the source has none.
+    """
+
+    name: str
+    frame: RGBDFrame
+    timestamp_s: float | None = None
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """A sequence of RGBD frames: files (:func:`open_source`) or a live camera (a plugin).
+
+    Attributes:
+        description: what it reads, for messages (a path, a device).
+    """
+
+    description: str
+
+    def __iter__(self) -> Iterator[NamedFrame]:
+        """The frames in order (a live camera's never end)."""
+        ...
+
+    def close(self) -> None:
+        """Release files or the device."""
+        ...
+
+    def __enter__(self) -> FrameSource: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+class FolderSource:
+    """Frame folders, read one at a time as they are asked for.
+
+    Args:
+        folders: the frame folders, in order.
+        names: one name per folder.
+        description: what to name in messages.
+    """
+
+    def __init__(self, folders: Sequence[Path], names: Sequence[str], description: str) -> None:
+        if len(folders) != len(names):
+            raise ValueError("one name per folder")
+        self.folders, self.names, self.description = list(folders), list(names), description
+
+    def __len__(self) -> int:
+        return len(self.folders)
+
+    def __iter__(self) -> Iterator[NamedFrame]:
+        return (self.frame(i) for i in range(len(self)))
+
+    def frame(self, index: int) -> NamedFrame:
+        """Frame ``index`` (GoatlabInputError if its folder is bad, IndexError outside the source)."""
+        return NamedFrame(self.names[index], read_frame(self.folders[index]))
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def __enter__(self) -> FolderSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class RecordingSource:
+    """The captures of an Azure Kinect recording, named by index.
+
+    Args:
+        recording: the opened recording (closed with the source).
+    """
+
+    def __init__(self, recording: Recording) -> None:
+        self.recording = recording
+        self.description = str(recording.path)
+
+    def __len__(self) -> int:
+        return len(self.recording)
+
+    def __iter__(self) -> Iterator[NamedFrame]:
+        return (self._named(r) for r in self.recording)
+
+    def frame(self, index: int) -> NamedFrame:
+        """Capture ``index`` (IndexError outside the recording)."""
+        return self._named(self.recording.frame(index))
+
+    @staticmethod
+    def _named(recorded: RecordedFrame) -> NamedFrame:
+        return NamedFrame(f"{recorded.index:05d}", recorded.frame, recorded.timestamp_s)
+
+    def close(self) -> None:
+        """Close the recording."""
+        self.recording.close()
+
+    def __enter__(self) -> RecordingSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_source(path: str | os.PathLike) -> FolderSource | RecordingSource:
+    """Open frames from a path (the kinds: the module docstring).
+
+    Raises:
+        GoatlabInputError: the path is missing, a file that is not a ``.mkv`` recording, a folder
+            holding no frame folders, or a bad recording. Bad frame folders are refused when read.
+    """
+    p = Path(path)
+    if p.is_file():
+        if p.suffix.lower() != RECORDING_SUFFIX:
+            raise GoatlabInputError(f"{p}: not a frame folder or an Azure Kinect {RECORDING_SUFFIX} recording")
+        return RecordingSource(open_recording(p))
+    if not p.is_dir():
+        raise GoatlabInputError(f"{p}: no such file or folder")
+    if _is_frame_folder(p):
+        return FolderSource([p], [p.name], str(p))
+    parent = p / VIEWS_FOLDER if (p / VIEWS_FOLDER).is_dir() else p
+    folders = sorted(f for f in parent.iterdir() if _is_frame_folder(f))
+    if not folders:
+        raise GoatlabInputError(f"{p}: holds no frame folders (folders with {INTRINSICS_FILE})")
+    return FolderSource(folders, [f.name for f in folders], str(p))
+
+
+def _is_frame_folder(path: Path) -> bool:
+    return (path / INTRINSICS_FILE).is_file()

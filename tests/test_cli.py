@@ -15,6 +15,8 @@ from goatlab.io.landmarks import Landmark, LandmarkSet, write_landmarks, write_p
 from goatlab.io.meshes import save_mesh
 from goatlab.model import ModelData
 
+from conftest import REPO, SHARED_DATA
+
 
 def _run(capsys, *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
@@ -111,3 +113,32 @@ def test_synth_command(capsys, tmp_path) -> None:
     ):
         code, out, err = _run(capsys, *argv)
         assert code == 2 and len(err.strip().splitlines()) == 1 and message in err, err
+
+
+SYNTH = REPO / "sample_data" / "synth"
+MUG = SHARED_DATA / "azure_kinect_pyk4a_recording" / "recording.mkv"
+
+
+def test_register_refuses_a_scan_without_landmarks(capsys, tmp_path) -> None:
+    scan = tmp_path / "scan.ply"
+    scan.write_bytes((SYNTH / "goat_000" / "standing_00" / "scan.ply").read_bytes())
+    code, _, err = _run(capsys, "register", str(scan), "--out", str(tmp_path / "fit"))
+    assert code == 2 and "landmark file not found" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "fit").exists()
+
+
+def test_fit_rgbd_measures_a_synthetic_view(capsys, tmp_path) -> None:
+    view = SYNTH / "goat_000" / "standing_00" / "views" / "left"
+    code, out, _ = _run(capsys, "fit-rgbd", str(view), "--out", str(tmp_path / "fit"), "--json")
+    m = json.loads(out)
+    assert code == 0 and m["format"] == "goatlab.measurements/1" and set(m["std"]) >= {"body_length", "chest_girth"}
+    truth = json.loads((SYNTH / "goat_000" / "standing_00" / "gt" / "measurements.json").read_text())
+    assert abs(m["body_height"] - truth["body_height"]) < 30.0
+    assert (tmp_path / "fit" / "rest.ply").is_file() and (tmp_path / "fit" / "posed.ply").is_file()
+
+
+@pytest.mark.skipif(not MUG.is_file(), reason="shared/data recording not present")
+def test_fit_rgbd_refuses_a_recording_without_a_goat(capsys, tmp_path) -> None:
+    code, _, err = _run(capsys, "fit-rgbd", str(MUG), "--out", str(tmp_path / "fit"))
+    assert code == 2 and "no goat in view" in err
+    assert not (tmp_path / "fit" / "fit.json").exists()

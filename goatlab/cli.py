@@ -272,6 +272,20 @@ def cmd_synth(args: argparse.Namespace) -> None:
 SAMPLE_FRAME = Path(__file__).resolve().parents[1] / "sample_data" / "synth" / "goat_000" / "standing_00"
 
 
+def cmd_synth_view(args: argparse.Namespace) -> None:
+    from goatlab.synth.sequences import CATEGORIES
+    from goatlab.synth.single_view import VIEWS, write_sequence
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise GoatlabInputError(f"{out}: not empty (synthetic data goes into a new or empty folder)")
+    if args.category not in CATEGORIES or args.view not in VIEWS:
+        raise GoatlabInputError(f"category one of {', '.join(CATEGORIES)}; view one of {', '.join(VIEWS)}")
+    dirs = write_sequence(out, _model_data(args.model), args.frames, args.seed, args.category, args.view,
+                          meshes=not args.no_meshes)  # fmt: skip
+    print(f"wrote {len(dirs)} frame folders under {out}")
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     import torch
 
@@ -359,6 +373,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("synth-view", help="a synthetic single-camera sequence: frame folders with ground truth")
+    p.add_argument("out", help="output folder (new or empty)")
+    p.add_argument("--frames", type=int, default=10, help="frames (30 per motion cycle, as a 30 fps camera)")
+    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same frames")
+    p.add_argument("--category", default="walking", help="pose category")
+    p.add_argument("--view", default="side", help="side or oblique")
+    p.add_argument("--no-meshes", action="store_true", help="leave the true meshes out of gt/ (measurements only)")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.set_defaults(func=cmd_synth_view)
 
     p = sub.add_parser("template", help="rebuild the rigged template model from code (bit-for-bit per seed)")
     p.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")

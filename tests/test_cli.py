@@ -142,3 +142,14 @@ def test_fit_rgbd_refuses_a_recording_without_a_goat(capsys, tmp_path) -> None:
     code, _, err = _run(capsys, "fit-rgbd", str(MUG), "--out", str(tmp_path / "fit"))
     assert code == 2 and "no goat in view" in err
     assert not (tmp_path / "fit" / "fit.json").exists()
+
+
+def test_synth_view_writes_a_sequence_of_frame_folders(capsys, tmp_path) -> None:
+    code, out, _ = _run(capsys, "synth-view", str(tmp_path / "seq"), "--frames", "2", "--seed", "1", "--no-meshes")
+    frames = sorted((tmp_path / "seq").iterdir())
+    assert code == 0 and [f.name for f in frames] == ["frame_000", "frame_001"]
+    assert (frames[0] / "depth.png").is_file() and not (frames[0] / "mask.png").exists()
+    truth = json.loads((frames[1] / "gt" / "measurements.json").read_text())
+    assert 500 < truth["body_length"] < 1000 and not (frames[1] / "gt" / "mesh.ply").exists()
+    code, _, err = _run(capsys, "synth-view", str(tmp_path / "seq"))
+    assert code == 2 and "not empty" in err

@@ -97,16 +97,36 @@ def single_view_cases(
                     yield render_case(model, goat, rest, posed, category, view, cam, rng)
 
 
-def write_case(folder: str | os.PathLike, case: SingleViewCase, model: ModelData) -> Path:
-    """A frame folder (interfaces.md) with ``gt/``: ``mesh.ply`` (camera frame), ``rest.ply``,
-    ``measurements.json``, ``mask.png`` is left out so fitting finds the goat itself."""
+def write_case(folder: str | os.PathLike, case: SingleViewCase, model: ModelData, meshes: bool = True) -> Path:
+    """A frame folder (interfaces.md) with ``gt/``: ``measurements.json``, ``info.json`` and, with
+    ``meshes``, ``mesh.ply`` (camera frame) and ``rest.ply``. No ``mask.png``: fitting finds the goat."""
     out = Path(folder)
     write_frame(out, case.frame.depth, case.frame.color, case.frame.intrinsics)
     gt = out / "gt"
-    save_mesh(gt / "mesh.ply", case.gt_mesh.vertices, model.f, keep_previous=False)
-    save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
+    gt.mkdir(parents=True, exist_ok=True)
+    if meshes:
+        save_mesh(gt / "mesh.ply", case.gt_mesh.vertices, model.f, keep_previous=False)
+        save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
     (gt / "measurements.json").write_text(json.dumps(case.gt_measurements.to_json_dict(), indent=1) + "\n")
     (gt / "info.json").write_text(json.dumps(
         {"format": "goatlab.synth-view/1", "goat_id": case.goat_id, "category": case.category, "view": case.view,
          "camera": case.camera.to_json()}, indent=1) + "\n")  # fmt: skip
     return out
+
+
+def write_sequence(
+    out: str | os.PathLike, model: ModelData, frames: int, seed: int, category: str = "walking", view: str = "side",
+    cycle_frames: int = 30, meshes: bool = True,
+) -> list[Path]:  # fmt: skip
+    """A folder of ``frames`` frame folders (``frame_000`` ...) of one synthetic goat's motion seen by
+    one camera, ``cycle_frames`` frames per motion cycle (30: one gait cycle a second at 30 fps)."""
+    from goatlab.synth.herd import sample_herd
+
+    rng = np.random.default_rng(seed)
+    goat = sample_herd(1, rng, model)[0]
+    rest = rest_mesh(goat, model, template_correspondence(model))
+    motion = sequence(category, max(cycle_frames, frames), rng)[:frames]
+    cam = single_view_camera(view, float(rng.uniform(*DISTANCES_M)), rng)
+    root = Path(out)
+    return [write_case(root / f"frame_{i:03d}", render_case(model, goat, rest, posed, category, view, cam, rng), model,
+                       meshes) for i, posed in enumerate(motion)]  # fmt: skip

@@ -159,8 +159,9 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
     detector = None
     if args.keypoints and args.detector:
         raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
-    if args.keypoints:
-        fixed = read_keypoints(args.keypoints)
+    own = Path(args.source) / "keypoints.json"  # a frame folder's optional keypoints (interfaces.md)
+    if args.keypoints or (own.is_file() and not args.detector):
+        fixed = read_keypoints(args.keypoints or own)
         detector = lambda frame: fixed  # noqa: E731
     elif args.detector:
         name, _, model_file = args.detector.partition(":")

@@ -137,3 +137,19 @@ def test_mean_template_fit_keeps_betas_at_zero(cases, goat):
     stages = tuple(dataclasses.replace(s, free=tuple(p for p in s.free if p != "betas")) for s in RGBD_STAGES)
     fit = FrameFitter(goat, stages).fit(observe(cases[0].frame))
     assert float(fit.params.betas.abs().max()) == 0.0
+
+
+def test_fit_with_2d_keypoints(cases, fitter, goat):
+    """True landmarks projected to the image as detector keypoints: the fit takes and follows them."""
+    from goatlab.fit.keypoints2d import Keypoints2D
+
+    case = cases[0]
+    truth = goat.data.landmark_positions(case.gt_mesh.vertices)
+    uv = case.frame.intrinsics.project(truth)
+    kp = Keypoints2D(tuple(goat.landmark_names), uv, np.full(len(uv), 0.9))
+    fit = fitter.fit(observe(case.frame, kp))
+    assert fit.stages[-1].terms["keypoints"] > 0  # the term is on
+    with torch.no_grad():
+        lm = fit.params.forward(goat).landmarks[0].numpy()
+    err_px = np.linalg.norm(case.frame.intrinsics.project(lm) - uv, axis=1)
+    assert np.median(err_px) < 6.0

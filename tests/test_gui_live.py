@@ -1,0 +1,171 @@
+"""The live view and the studio in headless chromium (WebGL in software): live fits a generated
+three-frame walk and shows its measurements, pauses and steps; the studio registers a scan with short
+stages, shows the heat map, accepts the fit, refuses bad input without writing, and learns a shape
+space. The browser tests skip, saying why, without /usr/bin/chromium or playwright (the fixtures and
+helpers are those of test_gui.py)."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_gui import _drawn, browser, needs_browser  # noqa: F401  (browser: the module's headless chromium)
+
+from goatlab.cli import main as cli_main
+from goatlab.fit.fit_dir import read_fit_dir
+from goatlab.fit.rgbd import FrameFitter
+from goatlab.io.errors import GoatlabInputError
+from goatlab.io.meshes import save_mesh
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
+from goatlab.ui.common import free_port, start_server, wait_for
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "sample_data" / "synth"
+FRAME = SAMPLE / "goat_000" / "standing_00"
+
+
+def _page_text(page, needle: str, timeout: float) -> str:
+    """The page's text once it shows ``needle``."""
+    return wait_for(lambda: next((t for t in [page.inner_text("body")] if needle in t), None), timeout,
+                    f"the page to show {needle!r}", every=0.5)  # fmt: skip
+
+
+def test_apps_refuse_bad_arguments_in_one_line(capsys) -> None:
+    assert cli_main(["ui", "studio", "/no/such/folder"]) == 2
+    assert "folder not found" in capsys.readouterr().err
+    assert cli_main(["ui", "live", "/no/such/recording.mkv"]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+    assert cli_main(["ui", "live", "kinect:left"]) == 2
+    assert "kinect:DEVICE" in capsys.readouterr().err
+    for app in ("live", "studio"):
+        with pytest.raises(SystemExit) as done:
+            cli_main(["ui", app, "--help"])
+        assert done.value.code == 0 and "--port" in capsys.readouterr().out
+
+
+def test_live_sources(model_data) -> None:
+    from goatlab.capture.sources import FolderSource
+    from goatlab.ui.live import SAMPLE_SEQUENCE, SyntheticWalk, source_opener
+
+    opener = source_opener("synthetic", model_data, 5, 0)
+    walk = opener()
+    assert isinstance(walk, SyntheticWalk) and len(walk) == 5 and opener() is walk  # a restart replays its frames
+    if SAMPLE_SEQUENCE.is_dir():  # a checkout ships the sample walk: the default
+        sample = source_opener(None, model_data, 5, 0)()
+        assert isinstance(sample, FolderSource) and len(sample) == 12 and sample.names[0] == "frame_000"
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pyk4a") is not None, reason="pyk4a is installed: no message to check")
+def test_live_shows_why_the_kinect_cannot_open(model_data) -> None:
+    from goatlab.ui.live import LiveApp, source_opener
+
+    server = start_server(port=free_port())
+    app = LiveApp(server, source_opener("kinect", model_data, 1, 0), FrameFitter(GoatModel(model_data)))
+    try:
+        wait_for(lambda: "pyk4a" in app.gui.messages.content, 20, "the missing-SDK message")
+        assert app.gui.messages.content.startswith("**Error:**") and "Traceback" not in app.gui.messages.content
+        assert not app.player.playing
+    finally:
+        app.close()
+        server.stop()
+
+
+@needs_browser
+def test_live_fits_a_sequence_and_shows_its_measurements(browser, model_data) -> None:  # noqa: F811
+    from goatlab.ui.live import LiveApp, SyntheticWalk
+
+    walk = SyntheticWalk(model_data, frames=3, seed=0)
+    server = start_server(port=free_port())
+    app = LiveApp(server, lambda: walk, FrameFitter(GoatModel(model_data)))
+    page = None
+    try:
+        page, _ = browser.open(server)
+        wait_for(lambda: app.outcomes >= 2, 150, "two frames fitted", every=0.5)
+        page.get_by_role("button", name="Pause", exact=True).click()
+        wait_for(lambda: not app.player.playing, 10, "the pause")
+        if app.outcomes < 3:  # the third frame had not been taken when Pause came: Step fits it
+            page.get_by_role("button", name="Step", exact=True).click()
+        wait_for(lambda: "End of the source" in app.gui.messages.content, 120, "the end of the walk", every=0.5)
+        assert app.outcomes == 3 and not app.player.playing
+        if app.last.fit is not None:  # the panel shows the last frame's measurements
+            text = _page_text(page, f"This frame: {app.last.name}.", 20)
+            assert f"{app.last.fit.measurements.body_height / 10:.1f}" in text
+        text = _page_text(page, "withers height (BH)", 20)
+        assert "fits/s" in text and "Quality:" in text
+        assert ("median" in text) == bool(app.fits)  # the running median of the frames that fitted well
+        assert _drawn(browser.canvas_pixels(page))
+    finally:
+        if page is not None:
+            page.close()  # a page left open would go on drawing in software, slowing what follows
+        app.close()
+        server.stop()
+
+
+@needs_browser
+def test_studio_registers_accepts_and_learns_a_space(browser, tmp_path) -> None:  # noqa: F811
+    from goatlab.ui.studio import StudioApp
+
+    data = tmp_path / "scans"
+    shutil.copytree(FRAME, data, ignore=shutil.ignore_patterns("views"))  # scan.ply, its landmarks, gt/
+    fits = tmp_path / "fits"
+    server = start_server(port=free_port())
+    page = None
+    try:
+        app = StudioApp(server, data, DEFAULT_MODEL_PATH, fits)
+        for i in range(len(app.stages)):
+            app.set_stage(i, max_iters=10)  # as typed into the panel
+        assert [s.max_iters for s in app.stages] == [10] * 4
+        page, _ = browser.open(server)
+        browser.dismiss_notifications(page)
+        page.get_by_role("button", name="Register", exact=True).click()
+        wait_for(lambda: app.fitted is not None and not app.running, 120, "the registration", every=0.5)
+        assert app.fitted.registration.quality["flag"] in ("good", "poor")
+
+        def blue_pixels() -> int:
+            px = browser.canvas_pixels(page).astype(int)
+            return int(((px[..., 2] > 150) & (px[..., 0] < 110)).sum())
+
+        wait_for(lambda: blue_pixels() > 2000, 30, "the heat map to be drawn", every=0.5)
+        page.get_by_role("button", name="Accept", exact=True).click()
+        out = fits / "scan"
+        wait_for(lambda: (out / "fit.json").is_file(), 20, "the accepted fit folder")
+        fit = read_fit_dir(out)
+        assert fit.source.scan == str(data / "scan.ply") and "gt_chamfer" in fit.metrics
+        app.accept()  # again: the first is kept
+        assert (out / "fit.prev.json").is_file() and (out / "rest.prev.ply").is_file()
+
+        # Bad input is shown in the page and writes nothing.
+        written = {p: p.stat().st_mtime_ns for p in out.iterdir()}
+        app.gui.landmarks_path.value = str(SAMPLE / "goat_001" / "walking_00" / "scan.landmarks.json")
+        page.get_by_role("button", name="Register", exact=True).click()
+        _page_text(page, "off the scan", 60)  # the foreign landmarks' message
+        (tmp_path / "notes.ply").write_text("not a mesh\n")
+        app.gui.scan_path.value = str(tmp_path / "notes.ply")
+        page.get_by_role("button", name="Register", exact=True).click()
+        _page_text(page, "not a readable ply file", 30)
+        assert {p: p.stat().st_mtime_ns for p in out.iterdir()} == written
+
+        # A second goat (another shape) beside the accepted one: a one-component space.
+        model = load_model(DEFAULT_MODEL_PATH)
+        shutil.copytree(out, fits / "other")
+        save_mesh(fits / "other" / "rest.ply", model.v_template + 1.5 * model.shapedirs[:, :, 0], model.f)
+        page.get_by_role("tab", name="Shape space").click()
+        page.get_by_role("button", name="Build from accepted fits", exact=True).click()
+        wait_for(lambda: app.space is not None, 60, "the shape space")
+        assert app.space.num_components == 1 and app.space.goat_ids == ("other", "scan")
+        _page_text(page, "explained variance", 20)  # the plot's title
+        app.gui.sd.value = 3.0
+        d = app.space.model
+        assert np.allclose(app.shape(1, 3.0), d.v_template + 3.0 * d.shapedirs[:, :, 0])
+        first = app.save_space(fits / "space.npz")
+        assert first == fits / "space.npz" and app.save_space(first) == fits / "space.v2.npz"
+        assert load_model(first).num_betas == 1
+        with pytest.raises(GoatlabInputError, match="model in use"):
+            app.save_space(DEFAULT_MODEL_PATH)
+    finally:
+        if page is not None:
+            page.close()
+        server.stop()

@@ -1,0 +1,449 @@
+"""Live: fit the goat model to RGBD frames as they come, and measure, in the browser.
+
+Shows each frame as a coloured point cloud, the fitted goat over it (see-through, coloured by the
+fit's quality), and the six measurements drawn on the goat with their values in centimetres; the
+panel lists each measurement for the frame and its running median over the sequence
+(:func:`goatlab.fit.sequence.aggregate_measurements`), the quality flag and the fit rate. Play,
+pause, step and restart control the sequence; the fitting (:func:`goatlab.fit.sequence.fit_frames`,
+each frame warm-started from the last good fit) runs in a background thread, so the page stays
+responsive. The scene is turned from the camera's axes (OpenCV: y down, z forward) to the floor's
+(+Z up, the fitted ground plane at z = 0), so the goat stands upright.
+
+Sources: a frame folder, a folder of frame folders, a synthetic frame's ``views/`` or an Azure
+Kinect ``.mkv`` recording (:func:`goatlab.capture.sources.open_source`); a live Azure Kinect
+(``kinect``, ``kinect:DEVICE``; the ``source.azure_kinect`` plugin, which needs pyk4a); or
+``synthetic``, a synthetic doe walking past a side camera, rendered as it plays (nothing is
+written). The default is the sample walk shipped in ``sample_data/sequence`` (``synthetic`` where
+goatlab is installed without it).
+
+    goatlab ui live                          # the sample walk; then open http://127.0.0.1:8080
+    goatlab ui live synthetic --frames 20 --seed 3
+    goatlab ui live recordings/doe_17.mkv
+    goatlab ui live kinect
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import sys
+import threading
+from collections.abc import Callable, Iterator, Sized
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import torch
+import tyro
+import viser
+import viser.transforms as vtf
+
+from goatlab.capture.frames import RGBDFrame
+from goatlab.capture.sources import FrameSource, NamedFrame, open_source
+from goatlab.fit.rgbd import FrameFitter, RGBDFit
+from goatlab.fit.sequence import FrameOutcome, aggregate_measurements, fit_frames
+from goatlab.io.errors import GoatlabInputError
+from goatlab.measure.measurements import MEASUREMENT_KEYS
+from goatlab.measure.overlay import measurement_segments
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData
+from goatlab.plugins_registry import load_plugin
+from goatlab.synth.herd import sample_herd
+from goatlab.synth.single_view import single_view_cases
+from goatlab.ui.common import guarded, look_at_box, notify, serve_forever, start_server
+from goatlab.ui.overlays import draw_measurements, measurement_table, padded_box, remove_measurements
+
+KINECT, SYNTHETIC = "kinect", "synthetic"
+# The 12-frame walk shipped with the repository (``goatlab synth-view``); an installed goatlab has none.
+SAMPLE_SEQUENCE = Path(__file__).resolve().parents[1] / "sample_data" / "sequence"
+POINT_STRIDE = 3  # every third pixel of every third row: about 40,000 points of a 640x576 frame
+POINT_SIZE = 0.005  # metres
+CROP_MARGIN = 0.15  # metres: "around the goat" keeps the points this close to the last fit's box
+MESH_OPACITY = 0.45
+QUALITY_COLORS = {"good": (60, 150, 230), "poor": (245, 150, 0), "failed": (220, 40, 40)}
+VIEW_DIRECTION = (-1.0, 0.4, 0.6)  # floor frame: from the camera's side, left of it and above
+RATE_WINDOW = 10  # fits whose times give the rate shown
+# The camera's axes (x right, y down, z forward) turned to +Z up, +X forward: the view before the
+# first fit has found the floor.
+_UPRIGHT = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+class SyntheticWalk:
+    """The default source: one synthetic doe walking past a side camera
+    (:func:`goatlab.synth.single_view.single_view_cases`), each frame rendered when first asked
+    for and kept, so a restart replays the same frames at once.
+
+    Args:
+        model: the model the doe is drawn from.
+        frames: frames of the walk (one stride cycle over all of them).
+        seed: the doe, the camera and the sensor noise.
+    """
+
+    def __init__(self, model: ModelData, frames: int, seed: int = 0) -> None:
+        self.description = f"synthetic doe walking past a side camera ({frames} frames, seed {seed})"
+        rng = np.random.default_rng(seed)
+        self._cases = single_view_cases(model, sample_herd(1, rng, model), ["walking"], frames, rng, views=["side"])
+        self._frames: list[RGBDFrame] = []
+        self._count = frames
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator[NamedFrame]:
+        for i in range(self._count):
+            with self._lock:
+                if i == len(self._frames):
+                    self._frames.append(next(self._cases).frame)
+                frame = self._frames[i]
+            yield NamedFrame(f"{i:03d}", frame)
+
+    def close(self) -> None:
+        """Nothing to release (the frames are kept for the next pass)."""
+
+    def __enter__(self) -> SyntheticWalk:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def source_opener(source: str | None, model: ModelData, frames: int, seed: int) -> Callable[[], FrameSource]:
+    """A function opening the source named on the command line (again at each restart).
+
+    Args:
+        source: ``synthetic`` for a :class:`SyntheticWalk`; ``kinect`` or ``kinect:DEVICE`` for a
+            live Azure Kinect; else a path for :func:`open_source` (a folder named ``kinect`` or
+            ``synthetic``: ``./kinect``). None: the shipped :data:`SAMPLE_SEQUENCE` (a checkout's),
+            else ``synthetic``.
+        model: the model of the synthetic doe.
+        frames, seed: the synthetic walk's.
+
+    Raises:
+        GoatlabInputError: a path that :func:`open_source` refuses (checked here, so that the
+            command ends with one line instead of starting the server).
+    """
+    if source is None:
+        source = str(SAMPLE_SEQUENCE) if SAMPLE_SEQUENCE.is_dir() else SYNTHETIC
+    if source == SYNTHETIC:
+        walk = SyntheticWalk(model, frames, seed)
+        return lambda: walk
+    name, _, device = source.partition(":")
+    if name == KINECT:
+        if device and not device.isdigit():
+            raise GoatlabInputError(f"{source}: a Kinect is named kinect or kinect:DEVICE (a number)")
+        return lambda: load_plugin("source", "azure_kinect", device_id=int(device or 0))
+    open_source(source).close()
+    return lambda: open_source(source)
+
+
+def frame_points(frame: RGBDFrame, stride: int = POINT_STRIDE) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's points with depth, camera frame: (P, 3) float32 metres and (P, 3) uint8 RGB."""
+    xyz = frame.intrinsics.unproject(frame.depth_m)[::stride, ::stride].reshape(-1, 3)
+    rgb = frame.color[::stride, ::stride].reshape(-1, 3)
+    ok = np.isfinite(xyz).all(axis=1)
+    return xyz[ok].astype(np.float32), rgb[ok]
+
+
+class Player:
+    """Play, pause, step, restart and stop, for the fitting thread to wait on."""
+
+    def __init__(self, playing: bool) -> None:
+        self.playing = playing
+        self._steps = 0
+        self.restart_asked = self.stop_asked = False
+        self._cond = threading.Condition()
+
+    def set(self, *, playing: bool | None = None, step: bool = False, restart: bool = False,
+            stop: bool = False) -> None:  # fmt: skip
+        """Play or pause; ask for one more frame (pausing after it), a restart or the end."""
+        with self._cond:
+            if playing is not None:
+                self.playing = playing
+            if step:
+                self.playing, self._steps = False, self._steps + 1
+            self.restart_asked |= restart
+            self.stop_asked |= stop
+            self._cond.notify_all()
+
+    def next_frame(self) -> bool:
+        """Wait until a frame may be fitted (True) or a restart or stop is asked (False)."""
+        with self._cond:
+            self._cond.wait_for(lambda: self.playing or self._steps or self.restart_asked or self.stop_asked)
+            if self.restart_asked or self.stop_asked:
+                return False
+            self._steps = max(self._steps - 1, 0)
+            return True
+
+    def wait_restart(self) -> bool:
+        """At the source's end: wait for a restart (True) or a stop (False)."""
+        with self._cond:
+            self._cond.wait_for(lambda: self.restart_asked or self.stop_asked)
+            return not self.stop_asked
+
+    def begin(self) -> None:
+        """A (re)start has begun: clear the request (and steps asked for before it)."""
+        with self._cond:
+            self.restart_asked, self._steps = False, 0
+
+
+@dataclasses.dataclass
+class _Gui:
+    source: viser.GuiMarkdownHandle
+    play: viser.GuiButtonHandle
+    pause: viser.GuiButtonHandle
+    show_points: viser.GuiCheckboxHandle
+    crop: viser.GuiCheckboxHandle
+    show_mesh: viser.GuiCheckboxHandle
+    show_measures: viser.GuiCheckboxHandle
+    measurements: viser.GuiMarkdownHandle
+    quality: viser.GuiMarkdownHandle
+    messages: viser.GuiMarkdownHandle
+
+
+class LiveApp:
+    """The live view on a server (one shared state: every browser sees the same sequence).
+
+    Attributes:
+        fits: the last ``window`` fits that did not fail (the running median's frames).
+        outcomes: how many frames were fitted (or refused) since the last (re)start.
+        last: the last frame's outcome.
+    """
+
+    def __init__(self, server: viser.ViserServer, open_frames: Callable[[], FrameSource], fitter: FrameFitter,
+                 window: int = 100, playing: bool = True) -> None:  # fmt: skip
+        self.server, self.open_frames, self.fitter = server, open_frames, fitter
+        self.player = Player(playing)
+        self.fits: collections.deque[RGBDFit] = collections.deque(maxlen=window)
+        self.outcomes = 0
+        self.last: FrameOutcome | None = None
+        self._seconds: collections.deque[float] = collections.deque(maxlen=RATE_WINDOW)
+        self._view_box: tuple[np.ndarray, np.ndarray] | None = None  # the first goat's box, floor frame
+        self._crop_box: tuple[np.ndarray, np.ndarray] | None = None  # the last goat's box, floor frame
+        self._to_floor = np.eye(4)  # camera -> floor frame (4, 4), the last fit's floor
+        self._frame: RGBDFrame | None = None  # the frame shown
+        safe = guarded(self.error)
+
+        gui = server.gui
+        source = gui.add_markdown("Opening the source...")
+        with gui.add_folder("Playback"):
+            play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY, disabled=playing)
+            pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, disabled=not playing)
+            step = gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT, hint="fit the next frame, then pause")
+            restart = gui.add_button("Restart", icon=viser.Icon.REFRESH, hint="from the first frame, a new median")
+        with gui.add_folder("Show"):
+            show_points = gui.add_checkbox("Point cloud", True)
+            crop = gui.add_checkbox("Only around the goat", True, hint="hide the points far from the last fit")
+            show_mesh = gui.add_checkbox("Fitted goat", True)
+            show_measures = gui.add_checkbox("Measurements", True)
+        with gui.add_folder("Measurements (cm)"):
+            measurements = gui.add_markdown("No frame fitted yet.")
+        with gui.add_folder("Fit"):
+            quality = gui.add_markdown("")
+        messages = gui.add_markdown("")
+        self.gui = _Gui(source, play, pause, show_points, crop, show_mesh, show_measures, measurements, quality,
+                        messages)  # fmt: skip
+
+        play.on_click(safe(lambda _: self.set_playing(True)))
+        pause.on_click(safe(lambda _: self.set_playing(False)))
+        step.on_click(safe(lambda _: self.step()))
+        restart.on_click(safe(lambda _: self.restart()))
+        crop.on_update(safe(lambda _: self._frame is not None and self._show_points(self._frame)))
+        for box, node in ((show_points, "points"), (show_mesh, "fit"), (show_measures, "measures")):
+            box.on_update(safe(lambda _, box=box, node=node: self._show(node, box.value)))
+
+        scene = server.scene
+        scene.set_up_direction("+z")
+        self.camera_frame = scene.add_frame("/camera", show_axes=False, wxyz=vtf.SO3.from_matrix(_UPRIGHT).wxyz)
+        self.nodes = {n: scene.add_frame(f"/camera/{n}", show_axes=False) for n in ("points", "fit", "measures")}
+        self.grid: viser.GridHandle | None = None
+        server.on_client_connect(self._connect)
+        self._thread = threading.Thread(target=self._run, name="live-fit", daemon=True)
+        self._thread.start()
+
+    # ---- controls -------------------------------------------------------------------------------
+
+    def set_playing(self, playing: bool) -> None:
+        self.player.set(playing=playing)
+        self._buttons()
+
+    def step(self) -> None:
+        """Fit the next frame, then pause."""
+        self.player.set(step=True)
+        self._buttons()
+
+    def restart(self) -> None:
+        """Start the source again from its first frame, with a new running median."""
+        self.player.set(restart=True)
+
+    def close(self, timeout: float = 60.0) -> None:
+        """Stop the fitting thread (after the fit it is in) and wait for it."""
+        self.player.set(stop=True)
+        self._thread.join(timeout)
+
+    def _buttons(self) -> None:
+        self.gui.play.disabled = self.player.playing
+        self.gui.pause.disabled = not self.player.playing
+
+    def _show(self, node: str, visible: bool) -> None:
+        self.nodes[node].visible = visible
+
+    # ---- reporting ------------------------------------------------------------------------------
+
+    def error(self, message: str) -> None:
+        """Show an error in every browser (a notification and the messages panel) and on stderr."""
+        self.gui.messages.content = f"**Error:** {message}"
+        notify(self.server, "Not done", message, error=True)
+        print(f"goatlab ui live: {message}", file=sys.stderr)
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        if self._view_box is not None:
+            look_at_box(client.camera, *self._view_box, direction=VIEW_DIRECTION)
+
+    # ---- the fitting thread ---------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self.player.stop_asked:
+            self.player.begin()
+            self.fits.clear()
+            self._seconds.clear()
+            self._crop_box = None
+            self.outcomes, self.last = 0, None
+            guarded(self.error)(self._play_source)()  # a bad source or frame, or a bug, is shown; the thread lives on
+            if not self.player.restart_asked:
+                self.set_playing(False)
+                if not self.player.wait_restart():
+                    return
+
+    def _play_source(self) -> None:
+        with self.open_frames() as source:
+            self.gui.source.content = f"**Source:** {source.description}"
+            for outcome in fit_frames(self._frames(source), self.fitter):
+                self.outcomes += 1
+                self.last = outcome
+                self._show_outcome(outcome)
+            if not self.player.restart_asked and not self.player.stop_asked:
+                self.gui.messages.content = f"End of the source after {self.outcomes} frames: Restart plays it again."
+
+    def _frames(self, source: FrameSource) -> Iterator[tuple[str, RGBDFrame]]:
+        """The source's frames as the player lets them through; each is drawn before it is fitted.
+
+        A source of known length ends after its last frame without waiting for the player.
+        """
+        frames = iter(source)
+        remaining = len(source) if isinstance(source, Sized) else None
+        while remaining != 0 and self.player.next_frame():
+            named = next(frames, None)
+            if named is None:
+                return
+            remaining = None if remaining is None else remaining - 1
+            self._show_points(named.frame)
+            self.gui.messages.content = f"Fitting frame {named.name}..."
+            yield named.name, named.frame
+
+    # ---- display --------------------------------------------------------------------------------
+
+    def _show_points(self, frame: RGBDFrame) -> None:
+        self._frame = frame
+        points, colors = frame_points(frame)
+        if self.gui.crop.value and self._crop_box is not None:
+            lo, hi = self._crop_box
+            floor = points @ self._to_floor[:3, :3].T + self._to_floor[:3, 3]
+            near = ((floor >= lo - CROP_MARGIN) & (floor <= hi + CROP_MARGIN)).all(axis=1) & (floor[:, 2] > -0.05)
+            points, colors = points[near], colors[near]
+        self.server.scene.add_point_cloud("/camera/points/cloud", points, colors, point_size=POINT_SIZE,
+                                          point_shape="circle")  # fmt: skip
+
+    def _place_floor(self, fit: RGBDFit) -> None:
+        """Turn the scene so the fit's floor is z = 0 and +Z up; aim the browsers at the first goat."""
+        to_floor = self._to_floor = fit.ground.camera_to_floor()
+        self.camera_frame.wxyz = vtf.SO3.from_matrix(to_floor[:3, :3]).wxyz
+        self.camera_frame.position = tuple(to_floor[:3, 3])
+        goat = fit.posed_vertices @ to_floor[:3, :3].T + to_floor[:3, 3]
+        lo, hi = goat.min(axis=0), goat.max(axis=0)
+        self._crop_box = (lo, hi)
+        if self.grid is None:
+            centre = (float(lo[0] + hi[0]) / 2, float(lo[1] + hi[1]) / 2, 0.0)
+            self.grid = self.server.scene.add_grid("/floor", width=3.0, height=2.0, cell_size=0.1, position=centre)
+        if self._view_box is None:
+            self._view_box = padded_box(goat)
+            for client in self.server.get_clients().values():
+                self._connect(client)
+
+    def _show_outcome(self, outcome: FrameOutcome) -> None:
+        fit = outcome.fit
+        scene = self.server.scene
+        if fit is None:
+            scene.remove_by_name("/camera/fit/mesh")
+            remove_measurements(scene, "/camera/measures")
+            self.gui.messages.content = f"Frame {outcome.name}: {outcome.error}"
+            return
+        flag = fit.quality["flag"]
+        if flag != "failed":
+            self.fits.append(fit)
+        self._seconds.append(fit.timings_s["total"])
+        self._place_floor(fit)
+        scene.add_mesh_simple("/camera/fit/mesh", fit.posed_vertices.astype(np.float32), fit.faces,
+                              color=QUALITY_COLORS[flag], opacity=MESH_OPACITY, cast_shadow=False,
+                              receive_shadow=False)  # fmt: skip
+        values = {k: getattr(fit.measurements, k) for k in MEASUREMENT_KEYS}
+        ground = fit.ground  # labels on the side the camera (the origin) sees
+        segments = measurement_segments(self.fitter.model.data, fit.posed_vertices, ground.normal, ground.offset,
+                                        viewpoint=np.zeros(3))  # fmt: skip
+        draw_measurements(scene, "/camera/measures", segments, values)
+        columns, std = {"this frame": values}, {}
+        note = f"This frame: {outcome.name}. No good fit yet, so no running value."
+        if self.fits:
+            agg = aggregate_measurements(list(self.fits))
+            columns["median"], std["median"] = agg.values, agg.std
+            note = (f"This frame: {outcome.name}. Median of {agg.frames_used} frame{'s' * (agg.frames_used != 1)} "
+                    "± its standard error (outliers left out per measure).")  # fmt: skip
+        self.gui.measurements.content = measurement_table(columns, note, std)
+        rate = len(self._seconds) / sum(self._seconds)
+        reasons = "; ".join(fit.quality["reasons"])
+        self.gui.quality.content = (
+            f"**Quality: {flag}**" + (f" ({reasons})" if reasons else "") + "  \n"
+            f"chamfer {fit.metrics['chamfer']:.1f} mm · {'tracked' if outcome.warm else 'cold fit'} · "
+            f"{fit.timings_s['total']:.2f} s  \n**{rate:.2f} fits/s** (last {len(self._seconds)})  \n"
+            f"{self.outcomes} frames, {len(self.fits)} in the median"
+        )
+        self.gui.messages.content = f"Frame {outcome.name} fitted."
+
+
+def main(
+    source: Annotated[str | None, tyro.conf.arg(metavar="[SOURCE]")] = None,
+    /,
+    model: Path = DEFAULT_MODEL_PATH,
+    port: int = 8080,
+    host: str = "127.0.0.1",
+    frames: int = 12,
+    seed: int = 0,
+    window: int = 100,
+    paused: bool = False,
+) -> None:
+    """Fit and measure RGBD frames live in the browser.
+
+    Args:
+        source: a frame folder, a folder of frame folders, a synthetic frame (its views/), an Azure Kinect
+            .mkv recording, "kinect" / "kinect:DEVICE" for a live Azure Kinect (needs pyk4a), or "synthetic" for
+            a doe walking past a side camera, rendered as it plays; default: the sample walk of sample_data/sequence.
+        model: the goat model to fit.
+        port: the port to serve on.
+        host: the address to serve on; 127.0.0.1 keeps it on this machine (another prints a warning).
+        frames: frames of the "synthetic" walk (one stride over all of them).
+        seed: the "synthetic" doe and camera.
+        window: the running median covers this many last good fits.
+        paused: start paused (Play or Step to begin).
+    """
+    goat = GoatModel.load(model)  # a bad model file or source is refused here, not in the browser
+    opener = source_opener(source, goat.data, frames, seed)
+    torch.set_num_threads(1)  # one fit at a time; the other core draws and serves
+    server = start_server(host, port, "goatlab live")
+    app = LiveApp(server, opener, FrameFitter(goat), window, playing=not paused)
+    try:
+        serve_forever(server)
+    finally:
+        app.close(timeout=0.0)  # the thread is a daemon: the fit it may be in ends with the process
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

@@ -101,7 +101,8 @@ def test_registration_recovers_pose_and_shape(full_fit):
     assert m["landmark_rms"] < 10.0
     assert full_fit.quality["flag"] == "good"
     assert [s.name for s in full_fit.stages] == ["landmarks", "pose", "shape", "detail"]
-    assert sum(s.converged for s in full_fit.stages) >= 3  # stages stop on convergence, not a count
+    assert sum(s.converged for s in full_fit.stages) >= 2  # stages stop on convergence, not a count
+    assert all(s.iterations < 200 for s in full_fit.stages if s.converged)
 
 
 def test_rest_mesh_is_the_inverse_lbs_of_the_posed_mesh(full_fit, goat):

@@ -121,10 +121,10 @@ def run_stage(
     """
     t0 = time.perf_counter()
     leaves = params.tensors()
-    free = [leaves[name] for name in stage.free]
     for name, t in leaves.items():
         t.requires_grad_(name in stage.free)
-    opt = torch.optim.Adam(free, lr=stage.lr)
+    groups = [{"params": [leaves[name]], "lr": stage.lr * stage.lr_scale.get(name, 1.0)} for name in stage.free]
+    opt = torch.optim.Adam(groups, lr=stage.lr)
     best, since_best, it, converged = float("inf"), 0, 0, False
     terms: dict[str, Tensor] = {}
     loss = torch.zeros(())

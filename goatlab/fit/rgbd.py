@@ -59,6 +59,7 @@ SUBSET_VERTICES = 2000
 DEPTH_SAMPLES = 1500
 CONTOUR_SAMPLES = 400
 OCCLUDED_M = 0.03  # a vertex this far behind the observed surface is hidden by something in front
+MIN_FACING_COS = 0.35  # visible vertices seen more obliquely than this are not matched to the depth
 BACKGROUND_M = 0.05  # an observation this far behind a vertex shows background through it
 HOOVES = ("fore_hoof_l", "fore_hoof_r", "hind_hoof_l", "hind_hoof_r")
 SOLE_M = 0.006  # vertices this close to a hoof's lowest point in the rest pose form its sole
@@ -240,9 +241,13 @@ class FrameTerms:
                                           dtype=self.dtype)  # fmt: skip
         dtype = self.dtype
         vis = np.flatnonzero(visible)
+        # Seen edge-on, the sensor has no reading (the edge pixels drop out): such vertices would be
+        # pulled inward to the nearest reading and thin the body, so they match nothing.
+        view = v / np.linalg.norm(v, axis=1, keepdims=True)
+        frontal = np.flatnonzero(visible & ((n * view).sum(axis=1) < -MIN_FACING_COS))
         if len(vis) >= 10:
-            qi, ti = nearest_pairs(v[vis], n[vis], self.tree, self.obs.normals, stage.max_distance)
-            self.m2s = Pairs.of(vis[qi], self.obs.points[ti], self.obs.normals[ti], dtype)
+            qi, ti = nearest_pairs(v[frontal], n[frontal], self.tree, self.obs.normals, stage.max_distance)
+            self.m2s = Pairs.of(frontal[qi], self.obs.points[ti], self.obs.normals[ti], dtype)
             sample = self.rng.choice(len(self.obs.points), size=min(DEPTH_SAMPLES, len(self.obs.points)), replace=False)
             qi, ti = nearest_pairs(self.obs.points[sample], self.obs.normals[sample], cKDTree(v[vis]), n[vis],
                                    stage.max_distance)  # fmt: skip
@@ -250,7 +255,6 @@ class FrameTerms:
         else:
             self.m2s = self.s2m = Pairs.of(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), dtype)
         # The mask's outline against the model's outline (visible vertices seen edge-on).
-        view = v / np.linalg.norm(v, axis=1, keepdims=True)
         rim = np.flatnonzero(facing & inside & (np.abs((n * view).sum(axis=1)) < 0.35))
         c = self.obs.contour
         if len(rim) >= 10 and len(c):
@@ -292,6 +296,8 @@ class FrameTerms:
             terms["ground"] = ((torch.relu(-h) ** 2).mean() + geman_mcclure(soles**2, 0.03).mean()) / UNIT**2
         if w("collision"):
             terms["collision"] = self.collision.loss(out.vertices, out.joints) / UNIT**2
+        if w("scale"):  # size belongs to the shape space; the scale only helps the first placement
+            terms["scale"] = (params.log_scale**2).sum() / UNIT**2
         pose = params.full_pose()
         terms["pose_limits"] = joint_limit_loss(pose, self.lower, self.upper)
         terms["pose_l2"] = pose_l2(pose)
@@ -332,10 +338,10 @@ RGBD_STAGES: tuple[Stage, ...] = (
           lr=0.03, max_iters=25, patience=8, match_every=5, max_distance=0.25, sigma=0.05, num_betas=0),
     Stage("pose", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.5, "shape": 0.1},
           lr=0.015, max_iters=80, patience=10, match_every=5, max_distance=0.1, sigma=0.03, num_betas=4),
-    Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.05},
+    Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.02},
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
 )  # fmt: skip
-TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.05},
+TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.02},
                     lr=0.008, max_iters=15, patience=5, match_every=5, max_distance=0.08, sigma=0.02)  # fmt: skip
 
 

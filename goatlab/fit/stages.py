@@ -36,6 +36,8 @@ class Stage:
         sigma: the robust kernel's scale (metres).
         num_betas: shape components used (None: all of the model's).
         part_stiffness: multiplier of the displacement regularisers per part name (others 1).
+        lr_scale: multiplier of ``lr`` per parameter (betas are in standard deviations and must
+            travel a few units in a stage, where a joint moves a few tenths of a radian).
     """
 
     name: str
@@ -50,6 +52,7 @@ class Stage:
     sigma: float = 0.02
     num_betas: int | None = None
     part_stiffness: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    lr_scale: Mapping[str, float] = dataclasses.field(default_factory=lambda: {"betas": 5.0})
 
     def __post_init__(self) -> None:
         bad = [p for p in self.free if p not in PARAMETERS] + [t for t in self.weights if t not in TERMS]
@@ -62,6 +65,7 @@ class Stage:
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
         d["weights"], d["part_stiffness"] = dict(self.weights), dict(self.part_stiffness)
+        d["lr_scale"] = dict(self.lr_scale)
         return d
 
 

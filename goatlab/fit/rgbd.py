@@ -19,6 +19,7 @@ vertices and the observed depth, about 3 ms a step on a 2,000-vertex subset (:mo
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -91,12 +92,15 @@ class Observation:
 
 
 def observation(
-    frame: RGBDFrame, mask: np.ndarray, ground: GroundPlane, keypoints: Keypoints2D | None = None
+    frame: RGBDFrame, mask: np.ndarray, ground: GroundPlane, keypoints: Keypoints2D | None = None,
+    xyz: np.ndarray | None = None,
 ) -> Observation:
-    """The goat's points and normals from a frame and its goat mask (H, W)."""
+    """The goat's points and normals from a frame and its goat mask (H, W); ``xyz`` (H, W, 3) is the
+    frame's back-projection when the caller has it."""
     depth = frame.depth_m
     rows, cols = np.nonzero(mask & np.isfinite(depth))
-    xyz = frame.intrinsics.unproject(np.nan_to_num(depth, nan=0.0))
+    if xyz is None:
+        xyz = frame.intrinsics.unproject(np.nan_to_num(depth, nan=0.0))
     normals = pixel_normals(xyz, rows, cols)
     ok = np.isfinite(normals).all(axis=1)
     if ok.sum() < 200:
@@ -146,7 +150,7 @@ def observe_tracked(frame: RGBDFrame, last: RGBDFit, keypoints: Keypoints2D | No
         mask = (depth > znear - TRACK_WINDOW_M) & (depth < zfar + TRACK_WINDOW_M)
         mask &= last.ground.height(xyz) > 0.02
     mask = ndimage.binary_opening(mask, iterations=1)
-    return observation(frame, mask, last.ground, keypoints)
+    return observation(frame, mask, last.ground, keypoints, xyz)
 
 
 def zbuffer(intrinsics: Intrinsics, vertices: np.ndarray, shape: tuple[int, int], far: bool = False) -> np.ndarray:
@@ -201,12 +205,7 @@ class FrameTerms:
         self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
         lo, hi = joint_limits(model.joint_names)
         self.lower, self.upper = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
-        d = model.data
-        full = CollisionModel.build(d.v_template, d.J_regressor @ d.v_template, d.weights, d.parents, model.joint_names)
-        local = {int(v): i for i, v in enumerate(goat.vertex_ids)}
-        full.vertex_ids = [np.array([local[int(v)] for v in ids if int(v) in local], dtype=np.int64)
-                           for ids in full.vertex_ids]  # fmt: skip
-        self.collision = full
+        self.collision = subset_collisions(goat)
         self.soles = sole_vertices(goat)
         if obs.keypoints is not None:
             kp = obs.keypoints
@@ -305,6 +304,18 @@ class FrameTerms:
         return terms
 
 
+@functools.lru_cache(maxsize=4)
+def subset_collisions(goat: SubsetGoat) -> CollisionModel:
+    """The model's collision capsules with their vertex groups restricted to the subset (cached)."""
+    d = goat.model.data
+    full = CollisionModel.build(d.v_template, d.J_regressor @ d.v_template, d.weights, d.parents, goat.model.joint_names)
+    local = {int(v): i for i, v in enumerate(goat.vertex_ids)}
+    full.vertex_ids = [np.array([local[int(v)] for v in ids if int(v) in local], dtype=np.int64)
+                       for ids in full.vertex_ids]  # fmt: skip
+    return full
+
+
+@functools.lru_cache(maxsize=4)
 def sole_vertices(goat: SubsetGoat) -> list[np.ndarray]:
     """Per hoof joint of :data:`HOOVES`, the subset vertices of its sole (lowest in the rest pose)."""
     names = goat.model.joint_names
@@ -342,7 +353,7 @@ RGBD_STAGES: tuple[Stage, ...] = (
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
 )  # fmt: skip
 TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**_DATA, "pose_l2": 0.3, "shape": 0.02},
-                    lr=0.008, max_iters=15, patience=5, match_every=5, max_distance=0.08, sigma=0.02)  # fmt: skip
+                    lr=0.008, max_iters=10, patience=4, match_every=5, max_distance=0.08, sigma=0.02)  # fmt: skip
 
 
 HEADINGS_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)  # tried about the points' main axis

@@ -415,10 +415,11 @@ class RGBDFit:
 
 
 # Per-measure error of single-frame fits that the posterior above does not see (the unseen far side,
-# detail outside the shape space): RMS error over synthetic side and oblique frames at 1.5-2.5 m
-# (benchmarks/bench_rgbd.py, initial shape space), added in quadrature. Re-measure after changing the fit.
-MODEL_ERROR_MM = {"body_length": 10.0, "body_height": 6.0, "hip_height": 6.0, "chest_width": 6.0,
-                  "hip_width": 17.0, "chest_girth": 28.0}  # fmt: skip
+# detail outside the shape space), added in quadrature: 1.25 x the single-frame MAE (the RMS of a
+# normal error) over 600 synthetic side and oblique frames at 1.5-2.5 m of 2 goats in all five pose
+# categories (benchmarks/bench_rgbd.py, shipped shape space). Re-measure after changing the fit.
+MODEL_ERROR_MM = {"body_length": 30.0, "body_height": 14.5, "hip_height": 13.0, "chest_width": 20.5,
+                  "hip_width": 17.5, "chest_girth": 80.0}  # fmt: skip
 
 
 class FrameFitter:

@@ -24,6 +24,7 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 
 MAD_TO_STD = 1.4826
+DRIFT_FACTOR, DRIFT_MARGIN_MM = 1.3, 3.0
 
 
 @dataclasses.dataclass
@@ -85,12 +86,16 @@ def fit_frames(
 ) -> Iterator[FrameOutcome]:  # fmt: skip
     """Fit named frames in order, each warm-started from the last good fit.
 
+    Tracking drifts slowly; when a tracked frame's chamfer grows past :data:`DRIFT_FACTOR` times
+    (and :data:`DRIFT_MARGIN_MM` more than) that of the last cold fit, the next frame starts cold.
+
     Args:
         frames: ``(name, frame)`` pairs.
         fitter: the fitter (its model and stages).
         keypoints: optional detector ``frame -> Keypoints2D``.
     """
     last: RGBDFit | None = None
+    anchor = np.inf  # chamfer (mm) of the last cold fit
     for name, frame in frames:
         kp = keypoints(frame) if keypoints is not None else None
         try:
@@ -101,7 +106,10 @@ def fit_frames(
             yield FrameOutcome(name, None, str(e), False)
             continue
         warm = last is not None and len(fit.stages) == 1
-        last = fit if fit.quality["flag"] != "failed" else None
+        if not warm:
+            anchor = fit.metrics["chamfer"]
+        drifted = warm and fit.metrics["chamfer"] > max(DRIFT_FACTOR * anchor, anchor + DRIFT_MARGIN_MM)
+        last = fit if fit.quality["flag"] != "failed" and not drifted else None
         yield FrameOutcome(name, fit, None, warm)
 
 

@@ -94,7 +94,7 @@ def run(name: str, model: GoatModel, cases, mean_only: bool, verbose: bool = Fal
         for k in MEASUREMENT_KEYS:
             agg_err[k].append(abs(agg.values[k] - getattr(truth, k)))
     amae = {k: np.mean(v) for k, v in agg_err.items()}
-    print(f"  sequence agg. MAE mm " + " ".join(f"{SHORT[k]} {amae[k]:5.1f}" for k in MEASUREMENT_KEYS)
+    print("  sequence agg. MAE mm " + " ".join(f"{SHORT[k]} {amae[k]:5.1f}" for k in MEASUREMENT_KEYS)
           + f" | mean {np.mean(list(amae.values())):.1f}  ({len(seqs)} sequences)")  # fmt: skip
     print(f"  seconds per frame: cold {statistics.median(cold_s):.2f} (median of {len(cold_s)}), "
           f"warm {statistics.median(warm_s) if warm_s else float('nan'):.3f} "

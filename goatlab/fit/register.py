@@ -97,10 +97,7 @@ class Registration:
 
     def fit_result(self, source: FitSource) -> FitResult:
         """The ``fit.json`` content (the stage log goes under ``quality["stages"]``)."""
-        p = self.params.to_json()
-        stages = [dataclasses.asdict(s) for s in self.stages]
-        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
-                         source, self.metrics, self.timings_s, self.measurements, {**self.quality, "stages": stages})
+        return self.params.fit_result(source, self.stages, self.metrics, self.timings_s, self.measurements, self.quality)
 
     def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
         """Write the fit folder of interfaces.md (``fit.json`` last)."""

@@ -400,11 +400,9 @@ class RGBDFit:
     def fit_result(self, source: FitSource) -> FitResult:
         """The ``fit.json`` content; the measurements carry their ``std``, the quality the stage log
         and the ground plane."""
-        p = self.params.to_json()
-        extra = {"stages": [dataclasses.asdict(s) for s in self.stages],
-                 "ground": {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)}}  # fmt: skip
-        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
-                         source, self.metrics, self.timings_s, self.measurements, {**self.quality, **extra})  # fmt: skip
+        ground = {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)}
+        return self.params.fit_result(source, self.stages, self.metrics, self.timings_s, self.measurements,
+                                      {**self.quality, "ground": ground})  # fmt: skip
 
     def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
         """Write the fit folder; ``measurements.json`` beside it holds the measures with their ``std``."""

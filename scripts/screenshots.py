@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -27,23 +26,6 @@ from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, load_model
 REPO = Path(__file__).resolve().parents[1]
 FRAME = REPO / "sample_data" / "synth" / "goat_000" / "standing_00"
 ANNOTATED = 20  # landmarks already placed in the annotate picture
-
-
-def _settle(browser: Browser, page, seconds: float = 2.0) -> None:
-    """Close the notifications, then wait until the software renderer's frames stop changing
-    (labels appear late: their font loads after the scene)."""
-    time.sleep(seconds)
-    browser.dismiss_notifications(page)
-    last = browser.canvas_pixels(page)
-
-    def still() -> bool:
-        nonlocal last
-        time.sleep(1.0)
-        now = browser.canvas_pixels(page)
-        same, last = np.array_equal(now, last), now
-        return same
-
-    wait_for(still, 30, "the view to settle", every=0.0)
 
 
 def annotate_picture(browser: Browser, work: Path, out: Path) -> Path:
@@ -62,7 +44,7 @@ def annotate_picture(browser: Browser, work: Path, out: Path) -> Path:
         page.get_by_role("button", name="Open").click()
         wait_for(lambda: view.session, 30, "the scan to open")
         wait_for(lambda: view.gui.picture.image.shape[0] > 8, 60, "the reference picture")
-        _settle(browser, page, 6.0)
+        browser.settle(page, 6.0)
         page.screenshot(path=str(out))
         page.close()
     finally:
@@ -78,7 +60,7 @@ def rig_picture(browser: Browser, out: Path) -> Path:
         pose = np.zeros_like(app.pose)
         pose[app.selected, 1] = np.radians(45)
         app.set_pose(pose)
-        _settle(browser, page, 6.0)
+        browser.settle(page, 6.0)
         page.screenshot(path=str(out))
         page.close()
     finally:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 import torch
@@ -33,13 +32,6 @@ SAMPLE = REPO / "sample_data" / "synth"
 GOOD_FRAMES = 4  # fitted well before the live picture is taken
 
 
-def _settle(browser: Browser, page, seconds: float) -> None:
-    """Let the software renderer finish its frames, then close the notifications."""
-    time.sleep(seconds)
-    browser.dismiss_notifications(page)
-    time.sleep(0.5)
-
-
 def live_picture(browser: Browser, out: Path) -> Path:
     goat = GoatModel.load(DEFAULT_MODEL_PATH)
     server = start_server(port=free_port())
@@ -49,7 +41,7 @@ def live_picture(browser: Browser, out: Path) -> Path:
         wait_for(lambda: len(app.fits) >= GOOD_FRAMES, 600, f"{GOOD_FRAMES} good fits", every=1.0)
         app.set_playing(False)
         wait_for(lambda: "fitted" in app.gui.messages.content, 120, "the frame in progress", every=0.5)
-        _settle(browser, page, 5.0)
+        browser.settle(page, 5.0)
         page.screenshot(path=str(out))
         page.close()
     finally:
@@ -69,7 +61,7 @@ def studio_picture(browser: Browser, work: Path, out: Path) -> Path:
         if app.fitted is None:
             raise RuntimeError(f"the registration failed: {app.gui.messages.content}")
         app.accept()
-        _settle(browser, page, 6.0)
+        browser.settle(page, 6.0)
         page.screenshot(path=str(out))
         page.close()
     finally:

@@ -229,6 +229,22 @@ class Browser:
         png = page.locator("canvas").first.screenshot()
         return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
+    def settle(self, page: Any, seconds: float = 2.0) -> None:
+        """Close the notifications, then wait until the software renderer's frames stop changing
+        (labels appear late: their font loads after the scene)."""
+        time.sleep(seconds)
+        self.dismiss_notifications(page)
+        last = self.canvas_pixels(page)
+
+        def still() -> bool:
+            nonlocal last
+            time.sleep(1.0)
+            now = self.canvas_pixels(page)
+            same, last = np.array_equal(now, last), now
+            return same
+
+        wait_for(still, 30, "the view to settle", every=0.0)
+
     @staticmethod
     def click_canvas(page: Any, u: float, v: float) -> None:
         """Click the 3D view at (u, v), fractions of its width and height from the top left."""

@@ -22,6 +22,12 @@ def _model_data(path: str | None):
     return load_model(path or DEFAULT_MODEL_PATH)
 
 
+def _require_empty_folder(out: Path) -> None:
+    """Synthetic data goes into a new or empty folder, so nothing of the user's is overwritten."""
+    if out.exists() and any(out.iterdir()):
+        raise GoatlabInputError(f"{out}: output folder exists and is not empty (choose a new one)")
+
+
 def _print_measurements(m, how: str, as_json: bool) -> None:
     from goatlab.measure import MEASUREMENT_KEYS
 
@@ -256,8 +262,7 @@ def cmd_synth(args: argparse.Namespace) -> None:
     if args.goats < 1 or args.frames < 1:
         raise GoatlabInputError("--goats and --frames must be at least 1")
     out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
-        raise GoatlabInputError(f"{out}: output folder exists and is not empty (choose a new one)")
+    _require_empty_folder(out)
     cfg = SynthConfig(goats=args.goats, seed=args.seed, frames=args.frames, views=args.views,
                       categories=categories, fuse=not args.no_fusion)  # fmt: skip
     index, timings = write_dataset(out, _model_data(args.model), cfg)
@@ -278,8 +283,7 @@ def cmd_synth_view(args: argparse.Namespace) -> None:
     from goatlab.synth.single_view import VIEWS, write_sequence
 
     out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
-        raise GoatlabInputError(f"{out}: not empty (synthetic data goes into a new or empty folder)")
+    _require_empty_folder(out)
     if args.category not in CATEGORIES or args.view not in VIEWS:
         raise GoatlabInputError(f"category one of {', '.join(CATEGORIES)}; view one of {', '.join(VIEWS)}")
     dirs = write_sequence(out, _model_data(args.model), args.frames, args.seed, args.category, args.view,

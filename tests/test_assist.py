@@ -26,7 +26,7 @@ def test_proposals_from_six_landmarks():
     assert len(proposals) == 32 - len(SEEDS)
     errors = [np.linalg.norm(p.position - truth[p.name].position) * 1000 for p in proposals
               if p.position is not None and truth[p.name].position is not None]  # fmt: skip
-    # Measured: median 2.3 mm, 90th percentile 8 mm over the shipped scans.
+    # Measured: median 2.5 mm, 90th percentile 8 mm over the shipped scans (benchmarks/bench_assist.py).
     assert np.median(errors) < 8.0
     assert np.mean(np.array(errors) < 20.0) > 0.9
     done = with_proposals(seeds, proposals)

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from goatlab.fit.assist import propose_landmarks
 from goatlab.fit.batch import discover_scans
@@ -44,6 +45,7 @@ def main() -> None:
     ap.add_argument("--review-s", type=float, default=1.0)
     args = ap.parse_args()
     print(machine_line())
+    torch.set_num_threads(1)  # as the annotate app proposes
     model = GoatModel.load()
     errors, clicks_with, clicks_without, time_with, time_without, fit_s = [], [], [], [], [], []
     for entry in discover_scans(args.data):

@@ -10,10 +10,13 @@ import argparse
 import json
 import logging
 import sys
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.paths import check_output_file, check_output_folder
 
 
 def _model_data(path: str | None):
@@ -22,10 +25,26 @@ def _model_data(path: str | None):
     return load_model(path or DEFAULT_MODEL_PATH)
 
 
-def _require_empty_folder(out: Path) -> None:
-    """Synthetic data goes into a new or empty folder, so nothing of the user's is overwritten."""
-    if out.exists() and any(out.iterdir()):
-        raise GoatlabInputError(f"{out}: output folder exists and is not empty (choose a new one)")
+def _at_least(lowest: int) -> Callable[[str], int]:
+    """An argparse type: an integer of at least ``lowest``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < lowest:
+            raise argparse.ArgumentTypeError(f"must be at least {lowest}, got {value}")
+        return value
+
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the usage is one ``--help`` away)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
 def _print_measurements(m, how: str, as_json: bool) -> None:
@@ -77,11 +96,12 @@ def cmd_measure(args: argparse.Namespace) -> None:
     from goatlab.io.atomic import atomic_write_text
     from goatlab.measure.goat import measure_path
 
-    m, how = measure_path(args.mesh, _model_data(args.model), args.landmarks, args.units)
     if args.out:
-        out = Path(args.out)
+        out = check_output_file(args.out)
         if out.resolve() in {Path(args.mesh).resolve(), Path(args.landmarks or args.mesh).resolve()}:
             raise GoatlabInputError(f"{out}: refusing to overwrite an input file")
+    m, how = measure_path(args.mesh, _model_data(args.model), args.landmarks, args.units)
+    if args.out:
         atomic_write_text(out, json.dumps(m.to_json_dict(), indent=2) + "\n")
     _print_measurements(m, how, args.json)
 
@@ -90,6 +110,7 @@ def cmd_template(args: argparse.Namespace) -> None:
     from goatlab.model import save_model
     from goatlab.template.build import TemplateConfig, build_template
 
+    check_output_file(args.out, (".npz",))
     cfg = TemplateConfig(seed=args.seed, herd_size=args.herd)
     model = build_template(cfg)
     path = save_model(model, args.out)
@@ -103,10 +124,14 @@ def cmd_register(args: argparse.Namespace) -> None:
     src, out = Path(args.scan), Path(args.out)
     if not src.exists():
         raise GoatlabInputError(f"{src}: no such scan or dataset")
+    check_output_folder(out)
     if src.is_file():
         landmarks = Path(args.landmarks) if args.landmarks else src.with_name(f"{src.stem}.landmarks.json")
         if not landmarks.is_file():
             raise GoatlabInputError(f"{landmarks}: landmark file not found (give one with --landmarks)")
+        import torch
+
+        torch.set_num_threads(1)  # as each worker of a batch registers its scan
         reg = register_files(src, landmarks, out, args.model)
         if args.json:
             print((out / "fit.json").read_text())
@@ -165,6 +190,7 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
     detector = None
     if args.keypoints and args.detector:
         raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
+    check_output_folder(args.out)
     own = Path(args.source) / "keypoints.json"  # a frame folder's optional keypoints (interfaces.md)
     if args.keypoints or (own.is_file() and not args.detector):
         fixed = read_keypoints(args.keypoints or own)
@@ -205,9 +231,8 @@ def cmd_shape_space(args: argparse.Namespace) -> None:
     from goatlab.io.atomic import atomic_write_text
     from goatlab.model import DEFAULT_MODEL_PATH, save_model
 
-    out = Path(args.out)
-    if out.suffix.lower() != ".npz":
-        raise GoatlabInputError(f"{out}: a model file ends in .npz")
+    out = check_output_file(args.out, (".npz",))
+    check_output_file(out.with_name(f"{out.stem}.report.json"))
     if out.resolve() == Path(args.model or DEFAULT_MODEL_PATH).resolve():
         raise GoatlabInputError(f"{out}: refusing to overwrite the base model (an input)")
     base = _model_data(args.model)
@@ -237,6 +262,7 @@ def cmd_shape_space(args: argparse.Namespace) -> None:
 def cmd_pictures(args: argparse.Namespace) -> None:
     from goatlab.pictures import frame_pictures, template_pictures
 
+    check_output_folder(args.out)
     paths = []
     if not args.frame:
         paths += template_pictures(_model_data(args.model), Path(args.out))
@@ -259,10 +285,7 @@ def cmd_synth(args: argparse.Namespace) -> None:
         raise GoatlabInputError(f"unknown pose category {unknown[0]!r}; known: {', '.join(CATEGORIES)}")
     if not 1 <= args.views <= 8:
         raise GoatlabInputError(f"--views must be 1-8 (the rig has eight cameras), got {args.views}")
-    if args.goats < 1 or args.frames < 1:
-        raise GoatlabInputError("--goats and --frames must be at least 1")
-    out = Path(args.out)
-    _require_empty_folder(out)
+    out = check_output_folder(args.out, empty=True)
     cfg = SynthConfig(goats=args.goats, seed=args.seed, frames=args.frames, views=args.views,
                       categories=categories, fuse=not args.no_fusion)  # fmt: skip
     index, timings = write_dataset(out, _model_data(args.model), cfg)
@@ -282,8 +305,7 @@ def cmd_synth_view(args: argparse.Namespace) -> None:
     from goatlab.synth.sequences import CATEGORIES
     from goatlab.synth.single_view import VIEWS, write_sequence
 
-    out = Path(args.out)
-    _require_empty_folder(out)
+    out = check_output_folder(args.out, empty=True)
     if args.category not in CATEGORIES or args.view not in VIEWS:
         raise GoatlabInputError(f"category one of {', '.join(CATEGORIES)}; view one of {', '.join(VIEWS)}")
     dirs = write_sequence(out, _model_data(args.model), args.frames, args.seed, args.category, args.view,
@@ -301,7 +323,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from goatlab.model import GoatModel
     from goatlab.pictures import fit_on_frame_picture, measurement_picture
 
-    out = Path(args.out)
+    out = check_output_folder(args.out)
     view = SAMPLE_FRAME / "views" / "left"
     if not (view / "depth.png").is_file():  # an installed goatlab without the repository's sample data
         model = _model_data(args.model)
@@ -349,7 +371,7 @@ def cmd_ui(args: argparse.Namespace) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``goatlab`` command."""
-    ap = argparse.ArgumentParser(prog="goatlab", description="3D body measurement of dairy goats.")
+    ap = _Parser(prog="goatlab", description="3D body measurement of dairy goats.")
     ap.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = ap.add_subparsers(dest="command", required=True)
 
@@ -369,9 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("synth", help="synthetic goats captured by a simulated eight-camera Azure Kinect corridor")
     p.add_argument("out", help="output folder (new or empty)")
-    p.add_argument("--goats", type=int, default=3, help="number of goats")
-    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same data")
-    p.add_argument("--frames", type=int, default=2, help="frames per pose category")
+    p.add_argument("--goats", type=_at_least(1), default=3, help="number of goats")
+    p.add_argument("--seed", type=_at_least(0), default=0, help="random seed: the same seed gives the same data")
+    p.add_argument("--frames", type=_at_least(1), default=2, help="frames per pose category")
     p.add_argument("--views", type=int, default=8, help="cameras (1-8; camera 0 looks down)")
     p.add_argument("--categories", nargs="+", help="pose categories to make (default: all five)")
     p.add_argument("--no-fusion", action="store_true", help="skip the fused scan (views and ground truth only)")
@@ -381,8 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("synth-view", help="a synthetic single-camera sequence: frame folders with ground truth")
     p.add_argument("out", help="output folder (new or empty)")
-    p.add_argument("--frames", type=int, default=10, help="frames (30 per motion cycle, as a 30 fps camera)")
-    p.add_argument("--seed", type=int, default=0, help="random seed: the same seed gives the same frames")
+    p.add_argument("--frames", type=_at_least(1), default=10, help="frames (30 per motion cycle, as a 30 fps camera)")
+    p.add_argument("--seed", type=_at_least(0), default=0, help="random seed: the same seed gives the same frames")
     p.add_argument("--category", default="walking", help="pose category")
     p.add_argument("--view", default="side", help="side or oblique")
     p.add_argument("--no-meshes", action="store_true", help="leave the true meshes out of gt/ (measurements only)")
@@ -391,8 +413,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("template", help="rebuild the rigged template model from code (bit-for-bit per seed)")
     p.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the herd behind the shape space")
-    p.add_argument("--herd", type=int, default=120, help="does sampled for the shape space")
+    p.add_argument("--seed", type=_at_least(0), default=0, help="seed of the herd behind the shape space")
+    p.add_argument("--herd", type=_at_least(2), default=120, help="does sampled for the shape space")
     p.set_defaults(func=cmd_template)
 
     p = sub.add_parser("register", help="fit the model to a fused scan from its landmarks, or to every scan of a dataset")
@@ -402,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--split", choices=["train", "test"], help="a dataset's split only")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: a local cluster")
-    p.add_argument("--workers", type=int, help="local worker processes (default: the machine's cores)")
+    p.add_argument("--workers", type=_at_least(1), help="local worker processes (default: the machine's cores)")
     p.add_argument("--json", action="store_true", help="print the fit (or the batch summary) as JSON")
     p.set_defaults(func=cmd_register)
 
@@ -411,7 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the fit folder to write")
     p.add_argument("--keypoints", help="2D keypoints (keypoints.json) of a single frame")
     p.add_argument("--detector", help="a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx)")
-    p.add_argument("--max-frames", type=int, help="fit at most this many frames of a sequence")
+    p.add_argument("--max-frames", type=_at_least(1), help="fit at most this many frames of a sequence")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--json", action="store_true", help="print the measurements as JSON")
     p.set_defaults(func=cmd_fit_rgbd)
@@ -419,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("shape-space", help="learn a shape space (PCA) from fits' rest meshes into a new model file")
     p.add_argument("fit_dirs", nargs="+", help="fit folders, or folders searched for them")
     p.add_argument("--out", required=True, help="model .npz to write (also <stem>.report.json beside it)")
-    p.add_argument("--components", type=int, default=48, help="at most this many components (and goats - 1)")
+    p.add_argument("--components", type=_at_least(1), default=48, help="at most this many components (and goats - 1)")
     p.add_argument("--model", help="the model the fits were made with (default: the shipped one)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_shape_space)
@@ -442,15 +464,35 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status.
+
+    A refusal is the only line on stderr. goatlab's own warnings are printed after a command that
+    succeeded; third-party warnings and log lines only with ``--verbose``.
+    """
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
-    try:
-        args.func(args)
-    except GoatlabInputError as e:
-        print(f"goatlab: error: {e}", file=sys.stderr)
-        return 2
+    if not args.verbose:  # libraries' log lines (trimesh, dask, ...) stay quiet; goatlab's own do not
+        logging.getLogger().setLevel(logging.ERROR)
+        logging.getLogger("goatlab").setLevel(logging.WARNING)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            args.func(args)
+        except GoatlabInputError as e:
+            print(f"goatlab: error: {_one_line(e)}", file=sys.stderr)
+            return 2
+        except OSError as e:  # the file system refused (permissions, a full disk): the user's to fix
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"goatlab: error: {where}{_one_line(e.strerror or e)}", file=sys.stderr)
+            return 2
+    for w in caught:
+        if args.verbose or w.category.__module__.startswith("goatlab"):
+            print(f"goatlab: warning: {_one_line(w.message)}", file=sys.stderr)
     return 0
 
 

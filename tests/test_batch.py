@@ -53,8 +53,8 @@ def test_fit_dir_round_trip_and_refusals(tmp_path: Path) -> None:
     half.mkdir()
     (half / "rest.ply").write_bytes((tmp_path / "fit" / "rest.ply").read_bytes())
     refused(half, "unfinished fit")
-    for data, words in ((b"{", "not readable JSON"), (json.dumps({"format": "goatlab.fit/9"}).encode(), "not one this goatlab reads"),
-                        (json.dumps({"format": "other/1"}).encode(), "not a goatlab fit"),
+    for data, words in ((b"{", "not valid JSON"), (json.dumps({"format": "goatlab.fit/9"}).encode(), "a version this goatlab does not read"),
+                        (json.dumps({"format": "other/1"}).encode(), "not a goatlab.fit/1 file"),
                         (json.dumps({**fit.to_json_dict(), "pose": [1, 2]}).encode(), "'pose' must be n x 3")):  # fmt: skip
         (half / "fit.json").write_bytes(data)
         refused(half, words)

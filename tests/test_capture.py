@@ -89,7 +89,7 @@ def test_intrinsics_json_round_trip_and_errors() -> None:
         ({**good, "fy": float("nan")}, "fy"),
         ({**good, "fx": -1.0}, "positive"),
         ({**good, "width": 640.5}, "width"),
-        ([1, 2], "JSON object"),
+        ([1, 2], "not an object"),
     ]:
         with pytest.raises(GoatlabInputError, match=words):
             Intrinsics.from_json(bad, source="x.json")

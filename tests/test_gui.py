@@ -4,11 +4,9 @@ goat around a moved joint. The browser tests skip, saying why, without /usr/bin/
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +27,6 @@ needs_browser = pytest.mark.skipif(chromium_missing() is not None, reason=f"no h
 def test_ui_command_finds_apps_through_entry_points(capsys) -> None:
     assert cli_main(["ui"]) == 0 and "annotate, live, rig, studio" in capsys.readouterr().out
     assert cli_main(["ui", "nosuch"]) == 2 and "unknown app 'nosuch'" in capsys.readouterr().err
-    missing = [app for app in ("studio", "live") if importlib.util.find_spec(f"goatlab.ui.{app}") is None]
-    for app in missing[:1]:  # a reserved app whose module is not written yet
-        assert cli_main(["ui", app]) == 2 and "not part of this installation" in capsys.readouterr().err
     ui = [sys.executable, "-m", "goatlab.cli", "ui"]
     r = subprocess.run([*ui, "annotate", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--port" in r.stdout and "--host" in r.stdout and "data" in r.stdout
@@ -60,6 +55,12 @@ def _saved(path: Path) -> dict[str, str]:
         return {lm.name: lm.status for lm in read_landmarks(path)}
     except GoatlabInputError:
         return {}
+
+
+def _changed(pixels: np.ndarray, before: np.ndarray) -> np.ndarray | None:
+    """``pixels`` as int when they differ visibly from ``before`` (a moved mesh), else None."""
+    now = pixels.astype(int)
+    return now if np.abs(now - before).max() > 50 else None
 
 
 def _drawn(pixels: np.ndarray) -> bool:
@@ -124,14 +125,16 @@ def test_rig_deforms_around_a_moved_joint_and_saves_a_new_version(browser, tmp_p
         joint = app.selected
         pose = np.zeros_like(app.pose)
         pose[joint, 1] = np.radians(50)
+        rest_pixels = browser.canvas_pixels(page).astype(int)
         app.set_pose(pose)
         assert app.gui.pose[1].value == 50  # the sliders show the selected joint's pose
-        time.sleep(1.0)
-        bent_pixels, bent = browser.canvas_pixels(page), app.vertices.copy()
+        bent_pixels = wait_for(lambda: _changed(browser.canvas_pixels(page), rest_pixels), 60, "the bent goat to be drawn",
+                               every=0.5)  # fmt: skip
+        bent = app.vertices.copy()
         app.move_joint(joint, app.posed_joints[joint] + [0.0, 0.0, 0.03])  # what the gizmo does at release
         assert np.abs(app.vertices - bent).max() > 0.01  # the forearm swings about the new pivot
-        wait_for(lambda: np.abs(browser.canvas_pixels(page).astype(int) - bent_pixels).max() > 50, 20,
-                 "the moved goat to be drawn", every=0.5)  # fmt: skip
+        wait_for(lambda: _changed(browser.canvas_pixels(page), bent_pixels), 60, "the moved goat to be drawn",
+                 every=0.5)  # fmt: skip
         page.get_by_role("button", name="Save model").click()  # rebinds first
         path = tmp_path / "goat_model.v2.npz"
         wait_for(lambda: path.exists() and app.gui.messages.content.startswith("Saved"), 30, "the saved model")

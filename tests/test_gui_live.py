@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import shutil
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +66,7 @@ def test_live_shows_why_the_kinect_cannot_open(model_data) -> None:
     server = start_server(port=free_port())
     app = LiveApp(server, source_opener("kinect", model_data, 1, 0), FrameFitter(GoatModel(model_data)))
     try:
-        wait_for(lambda: "pyk4a" in app.gui.messages.content, 20, "the missing-SDK message")
+        wait_for(lambda: "pyk4a" in app.gui.messages.content, 60, "the missing-SDK message")
         assert app.gui.messages.content.startswith("**Error:**") and "Traceback" not in app.gui.messages.content
         assert not app.player.playing
     finally:
@@ -73,31 +74,69 @@ def test_live_shows_why_the_kinect_cannot_open(model_data) -> None:
         server.stop()
 
 
+class GatedFitter(FrameFitter):
+    """A fitter whose every fit waits for the test to let it through, so the test, not the machine's
+    speed, decides where the fitting thread is when it presses a button."""
+
+    def __init__(self, model: GoatModel) -> None:
+        super().__init__(model)
+        self.started = 0  # fits begun
+        self._allowed = 0
+        self._cond = threading.Condition()
+
+    def allow(self, n: int = 1) -> None:
+        with self._cond:
+            self._allowed += n
+            self._cond.notify_all()
+
+    def fit(self, *args, **kwargs):
+        with self._cond:
+            self.started += 1
+            self._cond.notify_all()
+            if not self._cond.wait_for(lambda: self._allowed > 0, timeout=600):
+                raise TimeoutError("the test never let this fit through")
+            self._allowed -= 1
+        return super().fit(*args, **kwargs)
+
+
 @needs_browser
 def test_live_fits_a_sequence_and_shows_its_measurements(browser, model_data) -> None:  # noqa: F811
     from goatlab.ui.live import LiveApp, SyntheticWalk
 
     walk = SyntheticWalk(model_data, frames=3, seed=0)
+    fitter = GatedFitter(GoatModel(model_data))
     server = start_server(port=free_port())
-    app = LiveApp(server, lambda: walk, FrameFitter(GoatModel(model_data)))
+    app = LiveApp(server, lambda: walk, fitter)
     page = None
     try:
         page, _ = browser.open(server)
-        wait_for(lambda: app.outcomes >= 2, 150, "two frames fitted", every=0.5)
+        # Playing: the first frame is being fitted when Pause is pressed, so it is the only one.
+        wait_for(lambda: fitter.started == 1, 150, "the first fit to begin", every=0.1)
         page.get_by_role("button", name="Pause", exact=True).click()
-        wait_for(lambda: not app.player.playing, 10, "the pause")
-        if app.outcomes < 3:  # the third frame had not been taken when Pause came: Step fits it
-            page.get_by_role("button", name="Step", exact=True).click()
-        wait_for(lambda: "End of the source" in app.gui.messages.content, 120, "the end of the walk", every=0.5)
-        assert app.outcomes == 3 and not app.player.playing
+        wait_for(lambda: not app.player.playing, 20, "the pause")
+        fitter.allow()
+        wait_for(lambda: app.outcomes == 1, 150, "the first frame fitted", every=0.2)
+        assert page.get_by_role("button", name="Play", exact=True).is_enabled()
+        page.get_by_role("button", name="Step", exact=True).click()  # one more frame, then paused again
+        wait_for(lambda: fitter.started == 2, 60, "the stepped fit to begin", every=0.1)
+        assert not app.player.playing
+        fitter.allow()
+        wait_for(lambda: app.outcomes == 2, 150, "the stepped frame fitted", every=0.2)
+        assert fitter.started == 2  # paused after the step
+        page.get_by_role("button", name="Play", exact=True).click()
+        wait_for(lambda: fitter.started == 3, 60, "the last fit to begin", every=0.1)
+        fitter.allow()
+        wait_for(lambda: "End of the source" in app.gui.messages.content, 150, "the end of the walk", every=0.2)
+        assert app.outcomes == 3 and not app.player.playing and fitter.started == 3
         if app.last.fit is not None:  # the panel shows the last frame's measurements
-            text = _page_text(page, f"This frame: {app.last.name}.", 20)
+            text = _page_text(page, f"This frame: {app.last.name}.", 60)
             assert f"{app.last.fit.measurements.body_height / 10:.1f}" in text
-        text = _page_text(page, "withers height (BH)", 20)
+        text = _page_text(page, "withers height (BH)", 60)
         assert "fits/s" in text and "Quality:" in text
         assert ("median" in text) == bool(app.fits)  # the running median of the frames that fitted well
         assert _drawn(browser.canvas_pixels(page))
     finally:
+        fitter.allow(10)  # a fit still waiting ends, so the thread can stop
         if page is not None:
             page.close()  # a page left open would go on drawing in software, slowing what follows
         app.close()

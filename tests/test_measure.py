@@ -355,8 +355,8 @@ def write_json(path, **overrides) -> None:
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        ({"format": "something/1"}, "not a goatlab landmarks file"),
-        ({"format": "goatlab.landmarks/2"}, "not one this goatlab reads"),
+        ({"format": "something/1"}, "not a goatlab.landmarks/1 file"),
+        ({"format": "goatlab.landmarks/2"}, "a version this goatlab does not read"),
         ({"landmarks": [{"name": "snout", "status": "placed", "position": [0, 0, 0]}]}, "unknown landmark names"),
         ({"landmarks": [{"name": "nose", "status": "lost", "position": [0, 0, 0]}]}, "unknown status 'lost'"),
         ({"landmarks": [{"name": "nose", "status": "placed", "position": [0, float("nan"), 0]}]}, "NaN"),

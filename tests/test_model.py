@@ -112,7 +112,7 @@ def test_model_file_errors(tmp_path, model_data: ModelData) -> None:
     with pytest.raises(GoatlabInputError, match="junk.npz"):
         load_model(tmp_path / "junk.npz")
     np.savez(tmp_path / "smpl.npz", v_template=np.zeros((3, 3)))
-    with pytest.raises(GoatlabInputError, match="not a goatlab model"):
+    with pytest.raises(GoatlabInputError, match="not a goatlab.model/1 file"):
         load_model(tmp_path / "smpl.npz")
     arrays = model_data.to_arrays()
     arrays["weights"] = arrays["weights"] * 2

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model import GoatModel
 from goatlab.synth.herd import sample_herd
 from goatlab.synth.single_view import single_view_cases
+from goatlab.threads import torch_threads
 
 
 @pytest.fixture(scope="module")
@@ -38,9 +40,9 @@ def cases(goat):
 
 
 @pytest.fixture(scope="module")
-def fitter(goat) -> FrameFitter:
-    torch.set_num_threads(1)
-    return FrameFitter(goat)
+def fitter(goat) -> Iterator[FrameFitter]:
+    with torch_threads(1):  # as fit-rgbd runs (restored after this module)
+        yield FrameFitter(goat)
 
 
 def test_subset_model_matches_the_full_model(goat):

@@ -4,6 +4,8 @@ space and the mean measurements against the paper's means."""
 from __future__ import annotations
 
 import hashlib
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ import trimesh
 
 from goatlab.eval.metrics import self_intersecting_faces
 from goatlab.measure.goat import measure_model_mesh
-from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, save_model
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model, save_model
 from goatlab.model.poses import POSE_NAMES, example_pose
 from goatlab.model.skeleton import JOINT_INDEX, JOINT_NAMES, LANDMARK_NAMES, PART_NAMES
 from goatlab.template.anatomy import GoatAnatomy
@@ -161,7 +163,31 @@ def test_loop_subdivision_matrix_matches_trimesh() -> None:
     np.testing.assert_allclose(np.asarray(S.sum(1)).ravel(), 1.0)
 
 
-def test_shipped_model_regenerates_bit_for_bit(tmp_path) -> None:
-    """`goatlab template --out ...` with the default seed rebuilds the shipped file exactly."""
-    path = save_model(build_template(TemplateConfig()), tmp_path / "rebuilt.npz")
-    assert hashlib.sha256(path.read_bytes()).hexdigest() == hashlib.sha256(DEFAULT_MODEL_PATH.read_bytes()).hexdigest()
+@pytest.fixture(scope="module")
+def rebuilt_model(tmp_path_factory) -> Path:
+    """The template rebuilt from code with the default seed, saved as the CLI saves it."""
+    return save_model(build_template(TemplateConfig()), tmp_path_factory.mktemp("template") / "rebuilt.npz")
+
+
+def test_shipped_model_regenerates(rebuilt_model: Path) -> None:
+    """`goatlab template --out ...` with the default seed rebuilds the shipped file: integer and text
+    fields exactly, floats to 1e-9 (metres, or the field's own unit). Bytes are not compared: BLAS
+    kernels differ between CPUs in the last bits (4.5e-13 seen on an AMD EPYC)."""
+    rebuilt = load_model(rebuilt_model).to_arrays()
+    shipped = load_model(DEFAULT_MODEL_PATH).to_arrays()
+    assert sorted(rebuilt) == sorted(shipped)
+    for name in sorted(shipped):
+        got, want = np.asarray(rebuilt[name]), np.asarray(shipped[name])
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        if np.issubdtype(want.dtype, np.floating):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9, err_msg=name)
+        else:
+            np.testing.assert_array_equal(got, want, err_msg=name)
+
+
+@pytest.mark.skipif(not os.environ.get("GOATLAB_CHECK_MODEL_BYTES"),
+                    reason="opt-in (GOATLAB_CHECK_MODEL_BYTES=1): the bytes of floats differ between CPUs")  # fmt: skip
+def test_shipped_model_regenerates_bit_for_bit(rebuilt_model: Path) -> None:
+    """On the machine that built the shipped file, the rebuild is the same bytes."""
+    assert hashlib.sha256(rebuilt_model.read_bytes()).hexdigest() == \
+        hashlib.sha256(DEFAULT_MODEL_PATH.read_bytes()).hexdigest()

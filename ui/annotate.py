@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import torch
 import viser
 
 from goatlab.annotate.dataset import ScanStatus, list_scans, scan_status
@@ -380,6 +381,7 @@ def main(
         model: the goat model whose template the reference pictures show.
     """
     list_scans(data)  # a folder without scans is refused here, not in the browser
+    torch.set_num_threads(1)  # assisted proposals on one core; the other draws and serves
     server = start_server(host, port, "goatlab annotate")
     AnnotateApp(server, Path(data), annotator or default_holder(), units, Path(model))
     serve_forever(server)

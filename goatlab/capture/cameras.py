@@ -31,6 +31,7 @@ import numpy as np
 
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format, read_json, read_json_format
 
 INTRINSICS_FORMAT = "goatlab.intrinsics/1"
 CAMERAS_FORMAT = "goatlab.cameras/1"
@@ -97,10 +98,7 @@ class Intrinsics:
         Raises:
             GoatlabInputError: not an object, wrong format tag, missing or bad fields.
         """
-        if not isinstance(data, dict):
-            raise GoatlabInputError(f"{source}: intrinsics must be a JSON object, got {type(data).__name__}")
-        if data.get("format") != INTRINSICS_FORMAT:
-            raise GoatlabInputError(f"{source}: format is {data.get('format')!r}, expected {INTRINSICS_FORMAT!r}")
+        data = check_format(data, INTRINSICS_FORMAT, source)
         keys = [f.name for f in dataclasses.fields(cls)]
         missing = [k for k in keys if k not in data]
         if missing:
@@ -163,7 +161,7 @@ def azure_nfov_unbinned() -> Intrinsics:
 
 def read_intrinsics(path: str | os.PathLike) -> Intrinsics:
     """Read an ``intrinsics.json`` file (GoatlabInputError if missing or malformed)."""
-    return Intrinsics.from_json(_read_json(Path(path)), source=str(path))
+    return Intrinsics.from_json(read_json(path), source=str(path))
 
 
 def write_intrinsics(path: str | os.PathLike, intrinsics: Intrinsics, keep_previous: bool = True) -> Path:
@@ -302,10 +300,7 @@ def read_cameras(path: str | os.PathLike) -> list[Camera]:
         GoatlabInputError: missing file, bad JSON, wrong format tag, bad or duplicate cameras.
     """
     p = Path(path)
-    doc = _read_json(p)
-    if not isinstance(doc, dict) or doc.get("format") != CAMERAS_FORMAT:
-        found = f"format {doc.get('format')!r}" if isinstance(doc, dict) else f"a JSON {type(doc).__name__}"
-        raise GoatlabInputError(f"{p}: not a {CAMERAS_FORMAT} file ({found})")
+    doc = read_json_format(p, CAMERAS_FORMAT)
     entries = doc.get("cameras")
     if not isinstance(entries, list):
         raise GoatlabInputError(f"{p}: 'cameras' must be a list")
@@ -315,11 +310,3 @@ def read_cameras(path: str | os.PathLike) -> list[Camera]:
         raise GoatlabInputError(f"{p}: duplicate camera names in {names}")
     return cameras
 
-
-def _read_json(path: Path) -> Any:
-    if not path.is_file():
-        raise GoatlabInputError(f"{path}: file not found")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise GoatlabInputError(f"{path}: not valid JSON ({e})") from None

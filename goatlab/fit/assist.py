@@ -46,7 +46,6 @@ def propose_landmarks(
         GoatlabInputError: fewer than 4 placed landmarks, or landmarks not on this scan (as
             :func:`goatlab.fit.register.register_scan`).
     """
-    torch.set_num_threads(1)
     reg = register_scan(scan, placed, model, stages)
     with torch.no_grad():
         predicted = reg.params.forward(model).landmarks[0].double().numpy()

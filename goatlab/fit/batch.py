@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import logging
 import os
 import shutil
@@ -35,6 +34,7 @@ from tqdm import tqdm
 
 from goatlab.fit.fit_dir import is_complete
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import read_json_format
 from goatlab.io.meshes import POINT_SUFFIXES
 
 SYNTH_INDEX_FORMAT = "goatlab.synth-index/1"  # index.json of goatlab.synth.dataset
@@ -223,15 +223,7 @@ class ScanEntry:
 
 def _synthetic_scans(root: Path) -> list[ScanEntry]:
     index_path = root / "index.json"
-    try:
-        index = json.loads(index_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise GoatlabInputError(f"{index_path}: not readable JSON ({e})") from None
-    fmt = index.get("format") if isinstance(index, dict) else None
-    if fmt != SYNTH_INDEX_FORMAT:
-        raise GoatlabInputError(
-            f"{index_path}: not a goatlab synthetic index (format tag {fmt!r}, expected {SYNTH_INDEX_FORMAT!r})"
-        )
+    index = read_json_format(index_path, SYNTH_INDEX_FORMAT)
     try:
         goats = {g["id"]: g for g in index["goats"]}
         entries = []

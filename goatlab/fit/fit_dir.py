@@ -26,6 +26,7 @@ import numpy as np
 
 from goatlab.io.atomic import atomic_write_text, previous_version_path
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format, read_json
 from goatlab.io.meshes import load_mesh, save_mesh
 from goatlab.measure.measurements import Measurements
 from goatlab.model.model_file import ModelData
@@ -84,13 +85,7 @@ class FitResult:
             GoatlabInputError: naming ``source``, for another format tag, a missing field or a
                 malformed array.
         """
-        fmt = data.get("format") if isinstance(data, dict) else None
-        if fmt != FIT_FORMAT:
-            if isinstance(fmt, str) and fmt.startswith("goatlab.fit/"):
-                raise GoatlabInputError(f"{source}: fit format {fmt!r} is not one this goatlab reads ({FIT_FORMAT})")
-            raise GoatlabInputError(
-                f"{source}: not a goatlab fit (format tag {fmt or 'missing'!r}, expected {FIT_FORMAT!r})"
-            )
+        data = check_format(data, FIT_FORMAT, source)
         missing = [k for k in ("betas", "pose", "transl", "scale", "source") if k not in data]
         if missing:
             raise GoatlabInputError(f"{source}: fit lacks the fields {', '.join(missing)}")
@@ -202,11 +197,7 @@ def read_fit_dir(path: str | os.PathLike) -> FitResult:
         if (p / REST_PLY).exists() or (p / POSED_PLY).exists():
             raise GoatlabInputError(f"{p}: unfinished fit (meshes but no {FIT_JSON}; run it again)")
         raise GoatlabInputError(f"{p}: not a fit folder (no {FIT_JSON} in it)")
-    try:
-        data = json.loads(fit_json.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise GoatlabInputError(f"{fit_json}: not readable JSON ({e})") from None
-    result = FitResult.from_json_dict(data, str(fit_json))
+    result = FitResult.from_json_dict(read_json(fit_json), str(fit_json))
     for name in (POSED_PLY, REST_PLY):
         if not (p / name).is_file():
             raise GoatlabInputError(f"{p}: incomplete fit folder (no {name})")

@@ -28,6 +28,7 @@ import numpy as np
 
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format, read_json
 
 KEYPOINTS_FORMAT = "goatlab.keypoints2d/1"
 KEYPOINTS_FILE = "keypoints.json"
@@ -73,9 +74,7 @@ class Keypoints2D:
     @classmethod
     def from_json(cls, data: Any, source: str = "keypoints") -> Keypoints2D:
         """Read a ``goatlab.keypoints2d/1`` JSON object (GoatlabInputError naming ``source`` when bad)."""
-        if not isinstance(data, dict) or data.get("format") != KEYPOINTS_FORMAT:
-            found = f"format {data.get('format')!r}" if isinstance(data, dict) else f"a JSON {type(data).__name__}"
-            raise GoatlabInputError(f"{source}: not a {KEYPOINTS_FORMAT} file ({found})")
+        data = check_format(data, KEYPOINTS_FORMAT, source)
         entries = data.get("keypoints")
         if not isinstance(entries, list):
             raise GoatlabInputError(f"{source}: 'keypoints' must be a list")
@@ -109,13 +108,7 @@ def read_keypoints(path: str | os.PathLike) -> Keypoints2D:
     p = Path(path)
     if p.is_dir():
         p = p / KEYPOINTS_FILE
-    if not p.is_file():
-        raise GoatlabInputError(f"{p}: file not found")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise GoatlabInputError(f"{p}: not valid JSON ({e})") from None
-    return Keypoints2D.from_json(data, source=str(p))
+    return Keypoints2D.from_json(read_json(p), source=str(p))
 
 
 def write_keypoints(path: str | os.PathLike, keypoints: Keypoints2D, keep_previous: bool = True) -> Path:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 import time
 from collections.abc import Sequence
@@ -32,11 +31,13 @@ from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, p
 from goatlab.fit.rigid import Similarity, umeyama
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import read_json
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, read_pp
-from goatlab.io.meshes import load_mesh, load_scan
+from goatlab.io.meshes import check_goat_sized, load_mesh, load_scan
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
 from goatlab.model.goat_model import GoatModel
+from goatlab.threads import torch_threads
 
 MIN_LANDMARKS = 4
 MAX_LANDMARK_GAP = 0.03  # metres: a placed landmark further than this from the scan is not on it
@@ -294,8 +295,15 @@ class GroundTruth:
             return None
         rest = load_mesh(g / "rest.ply", units="m").vertices if (g / "rest.ply").is_file() else None
         joints = None
-        if (g / "params.json").is_file():
-            joints = np.asarray(json.loads((g / "params.json").read_text())["joints"], float)
+        params = g / "params.json"
+        if params.is_file():
+            data = read_json(params)
+            try:
+                joints = np.asarray(data["joints"], dtype=np.float64)
+            except (TypeError, KeyError, ValueError):
+                raise GoatlabInputError(f"{params}: no 'joints' list of (x, y, z) positions") from None
+            if joints.ndim != 2 or joints.shape[1] != 3 or not np.isfinite(joints).all():
+                raise GoatlabInputError(f"{params}: 'joints' must be finite (x, y, z) positions, got shape {joints.shape}")
         return cls(load_mesh(g / "mesh.ply", units="m"), rest, joints)
 
     def metrics(self, posed: np.ndarray, rest: np.ndarray, joints: np.ndarray, faces: np.ndarray) -> dict[str, float]:
@@ -351,11 +359,12 @@ def register_files(
     A synthetic scan's ``gt/`` folder beside it adds ground-truth metrics. ``model`` is a loaded
     model, a model file, or None for the shipped one.
     """
-    torch.set_num_threads(1)  # one scan per core; batches parallelise over scans
     if not isinstance(model, GoatModel):
         model = GoatModel.load(model)
     scan_path = Path(scan_path)
-    scan = Scan.from_geometry(load_scan(scan_path, units), str(scan_path))
+    geometry = load_scan(scan_path, units)
+    check_goat_sized(geometry.vertices if isinstance(geometry, trimesh.Trimesh) else geometry, scan_path, units)
+    scan = Scan.from_geometry(geometry, str(scan_path))
     truth = GroundTruth.from_dir(scan_path.parent / "gt")
     reg = register_scan(scan, read_landmark_file(landmarks_path), model, ground_truth=truth)
     reg.write(out_dir, FitSource(str(scan_path), goat_id, frame_id))
@@ -375,5 +384,6 @@ def register_job(
 
     Returns the metrics, quality flag and seconds (small, picklable). A worker loads each model once.
     """
-    reg = register_files(scan, landmarks, out_dir, _cached_model(model), goat_id, frame_id)
+    with torch_threads(1):  # one scan per core: a batch parallelises over scans
+        reg = register_files(scan, landmarks, out_dir, _cached_model(model), goat_id, frame_id)
     return {"metrics": reg.metrics, "quality": reg.quality["flag"], "seconds": reg.timings_s["total"]}

@@ -45,6 +45,7 @@ import numpy as np
 
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format
 from goatlab.io.meshes import UNITS_TO_METRES
 from goatlab.model.skeleton import LANDMARK_NAMES
 
@@ -223,14 +224,8 @@ def read_landmarks(path: str | os.PathLike, allow_extra: bool = False) -> Landma
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
-        raise GoatlabInputError(f"{p}: not valid JSON ({e})") from None
-    fmt = data.get("format") if isinstance(data, dict) else None
-    if fmt != LANDMARKS_FORMAT:
-        if isinstance(fmt, str) and fmt.startswith("goatlab.landmarks/"):
-            raise GoatlabInputError(f"{p}: landmarks format {fmt!r} is not one this goatlab reads ({LANDMARKS_FORMAT})")
-        raise GoatlabInputError(
-            f"{p}: not a goatlab landmarks file (format tag {fmt or 'missing'!r}, expected {LANDMARKS_FORMAT!r})"
-        )
+        raise GoatlabInputError(f"{p}: not valid JSON ({e.msg} at line {e.lineno}, column {e.colno})") from None
+    data = check_format(data, LANDMARKS_FORMAT, p)
     if not isinstance(data.get("landmarks"), list):
         raise GoatlabInputError(f"{p}: 'landmarks' must be a list")
     if "units" not in data:

@@ -36,6 +36,10 @@ SAVE_SUFFIXES = (".ply", ".obj")
 _OBJ_DIGITS = 12
 
 
+# A goat's body (rest mesh or scan), nose to tail, metres: a kid to a big buck, with margin.
+GOAT_EXTENT_M = (0.4, 2.0)
+
+
 class UnitsWarning(UserWarning):
     """An explicit unit disagrees with the unit guessed from the data's size."""
 
@@ -69,6 +73,25 @@ def _resolve_units(points: np.ndarray, units: str | None, source: Path) -> str:
             stacklevel=4,  # the caller of load_mesh / load_points
         )
     return units
+
+
+def check_goat_sized(points: np.ndarray, source: str | os.PathLike, units: str | None) -> None:
+    """Refuse a goat mesh or scan whose size in metres is no goat's (a file in other units).
+
+    Args:
+        points: (N, 3) float, metres, as read.
+        source: the file, for the message.
+        units: the unit the file was read in (None: guessed).
+
+    Raises:
+        GoatlabInputError: the largest extent is outside :data:`GOAT_EXTENT_M`.
+    """
+    extent = float(np.ptp(np.asarray(points), axis=0).max()) if len(points) else 0.0
+    lo, hi = GOAT_EXTENT_M
+    if not lo <= extent <= hi:
+        how = f"read in {units}" if units else "read in the guessed unit"
+        raise GoatlabInputError(f"{source}: {extent:.4g} m long ({how}), but a goat is {lo}-{hi} m long: "
+                                "wrong units? (give --units m or mm)")  # fmt: skip
 
 
 def _check_readable(path: str | os.PathLike, units: str | None, suffixes: tuple[str, ...], kind: str) -> Path:

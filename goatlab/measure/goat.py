@@ -16,7 +16,7 @@ import trimesh
 
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import read_landmarks, read_pp
-from goatlab.io.meshes import load_mesh
+from goatlab.io.meshes import check_goat_sized, load_mesh
 from goatlab.measure.measurements import Measurements, measure_from_keypoints, measure_from_landmarks
 from goatlab.model.model_file import ModelData
 
@@ -69,6 +69,7 @@ def measure_path(
             raise GoatlabInputError(f"{p}: not a fit folder (no rest.ply in it)")
         p = rest
     mesh = load_mesh(p, units)
+    check_goat_sized(mesh.vertices, p, units)
     if landmarks is not None:
         return measure_from_landmarks(mesh, _read_landmark_file(Path(landmarks))), "landmarks"
     if _has_model_topology(mesh, model):

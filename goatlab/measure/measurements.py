@@ -16,6 +16,7 @@ import trimesh
 from numpy.typing import ArrayLike
 
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format
 from goatlab.measure.girth import ellipse_girth, fit_plane, tape_girth
 from goatlab.measure.keypoints import (
     DEFAULT_GIRTH_OFFSET,
@@ -59,11 +60,7 @@ class Measurements:
         Raises:
             GoatlabInputError: naming ``source``, for another format tag or units, or a missing measure.
         """
-        fmt = data.get("format")
-        if fmt != MEASUREMENTS_FORMAT:
-            raise GoatlabInputError(
-                f"{source}: not goatlab measurements (format tag {fmt!r}, expected {MEASUREMENTS_FORMAT!r})"
-            )
+        data = check_format(data, MEASUREMENTS_FORMAT, source)
         if data.get("units") != "mm":
             raise GoatlabInputError(f"{source}: measurements must be in 'mm', got {data.get('units')!r}")
         missing = [k for k in MEASUREMENT_KEYS if not isinstance(data.get(k), (int, float))]

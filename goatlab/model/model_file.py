@@ -17,12 +17,14 @@ import dataclasses
 import io
 import os
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from goatlab.io.atomic import atomic_write
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format
 
 MODEL_FORMAT = "goatlab.model/1"
 
@@ -82,18 +84,31 @@ class ModelData:
         return _surface_points(vertices, self.f, self.keypoint_faces, self.keypoint_bary)
 
     def validate(self, source: str = "model") -> None:
-        """Check shapes and invariants; raise :class:`GoatlabInputError` naming ``source``."""
-        n, j = self.v_template.shape[0], len(self.joint_names)
+        """Check kinds, shapes, finite values, index ranges and invariants of every field; raise
+        :class:`GoatlabInputError` naming ``source`` and the field."""
 
         def need(cond: bool, what: str) -> None:
             if not cond:
                 raise GoatlabInputError(f"{source}: invalid goat model: {what}")
 
-        need(self.v_template.ndim == 2 and self.v_template.shape[1] == 3, "v_template must be (N, 3)")
-        need(bool(np.isfinite(self.v_template).all()), "v_template has NaN or infinite values")
+        arrays = self.to_arrays()
+        for name, kind in _FIELD_KINDS.items():
+            if name not in arrays:
+                continue
+            a = np.asarray(arrays[name])
+            need(a.dtype.kind in _KIND_CODES[kind], f"{name} must hold {kind} values, not {a.dtype}")
+            if kind == "float":
+                need(bool(np.isfinite(a).all()), f"{name} has NaN or infinite values")
+        need(self.v_template.ndim == 2 and self.v_template.shape[1] == 3 and len(self.v_template) > 0,
+             "v_template must be (N, 3) and non-empty")  # fmt: skip
+        n = self.v_template.shape[0]
+        need(self.joint_names.ndim == 1 and len(self.joint_names) > 0, "joint_names must be (J,) and non-empty")
+        j = len(self.joint_names)
+        extent, (lo, hi) = float(np.ptp(self.v_template, axis=0).max()), MODEL_EXTENT_M
+        need(lo <= extent <= hi, f"v_template is {extent:.4g} across: a goat in metres is {lo}-{hi} (wrong units?)")
         need(self.f.ndim == 2 and self.f.shape[1] == 3 and len(self.f) > 0, "f must be (F, 3) and non-empty")
         need(int(self.f.min()) >= 0 and int(self.f.max()) < n, "f refers to missing vertices")
-        need(self.shapedirs.shape[:2] == (n, 3), f"shapedirs must be ({n}, 3, K)")
+        need(self.shapedirs.ndim == 3 and self.shapedirs.shape[:2] == (n, 3), f"shapedirs must be ({n}, 3, K)")
         need(self.shape_std.shape == (self.shapedirs.shape[2],), "shape_std must be (K,)")
         need(self.J_regressor.shape == (j, n), f"J_regressor must be ({j}, {n})")
         need(self.weights.shape == (n, j), f"weights must be ({n}, {j})")
@@ -104,9 +119,16 @@ class ModelData:
              "kintree_table parents must precede their children, with the root first")  # fmt: skip
         for kind in ("landmark", "keypoint"):
             names, faces, bary = (getattr(self, f"{kind}_{x}") for x in ("names", "faces", "bary"))
-            need(faces.shape == (len(names),) and bary.shape == (len(names), 3), f"{kind} arrays disagree in length")
+            need(names.ndim == 1 and faces.shape == (len(names),) and bary.shape == (len(names), 3),
+                 f"{kind}_names, {kind}_faces and {kind}_bary must be (L,), (L,) and (L, 3)")  # fmt: skip
             need(len(faces) == 0 or (faces.min() >= 0 and faces.max() < len(self.f)), f"{kind}_faces out of range")
+            need(bool(np.allclose(bary.sum(1), 1.0, atol=1e-4)), f"{kind}_bary rows must sum to 1")
         need(self.part_labels.shape == (n,), f"part_labels must be ({n},)")
+        need(self.part_names.ndim == 1 and len(self.part_names) > 0, "part_names must be (Q,) and non-empty")
+        need(int(self.part_labels.min()) >= 0 and int(self.part_labels.max()) < len(self.part_names),
+             "part_labels out of range of part_names")  # fmt: skip
+        need(self.kintree_table.shape == (2, j) and np.array_equal(self.kintree_table[1], np.arange(j)),
+             f"kintree_table must be (2, {j}) with joint ids 0..{j - 1} in row 1")  # fmt: skip
         if self.posedirs is not None:
             need(self.posedirs.shape == (n, 3, 9 * (j - 1)), f"posedirs must be ({n}, 3, {9 * (j - 1)})")
 
@@ -129,6 +151,19 @@ def _surface_points(vertices: np.ndarray, faces: np.ndarray, which: np.ndarray, 
 
 
 _REQUIRED = [f.name for f in dataclasses.fields(ModelData) if f.name not in ("posedirs", "extras")]
+
+# The kind of value each field holds (extras are the writer's own and only round-tripped).
+_FIELD_KINDS = {
+    "v_template": "float", "shapedirs": "float", "J_regressor": "float", "weights": "float", "shape_std": "float",
+    "landmark_bary": "float", "keypoint_bary": "float", "posedirs": "float",
+    "f": "integer", "kintree_table": "integer", "landmark_faces": "integer", "keypoint_faces": "integer",
+    "part_labels": "integer",
+    "joint_names": "text", "landmark_names": "text", "keypoint_names": "text", "part_names": "text",
+}  # fmt: skip
+_KIND_CODES = {"float": "f", "integer": "iu", "text": "U"}
+# The largest extent of a goat's rest mesh, metres (a kid to a big buck, with margin): a model in
+# millimetres or kilometres is refused, not measured.
+MODEL_EXTENT_M = (0.3, 3.0)
 
 
 def save_model(model: ModelData, path: str | os.PathLike, keep_previous: bool = True) -> Path:
@@ -154,15 +189,17 @@ def load_model(path: str | os.PathLike) -> ModelData:
     if not p.is_file():
         raise GoatlabInputError(f"{p}: model file not found")
     try:
-        with np.load(p, allow_pickle=False) as z:
+        loaded = np.load(p, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ValueError("a single array, not an archive of fields")
+        with loaded as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise GoatlabInputError(f"{p}: not a readable .npz model file ({e})") from None
-    fmt = str(arrays.pop("format", ""))
-    if fmt != MODEL_FORMAT:
-        if fmt.startswith("goatlab.model/"):
-            raise GoatlabInputError(f"{p}: model format {fmt!r} is newer than this goatlab reads ({MODEL_FORMAT})")
-        raise GoatlabInputError(f"{p}: not a goatlab model (format tag {fmt or 'missing'!r}, expected {MODEL_FORMAT!r})")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        reason = " ".join(str(e).split()) or type(e).__name__
+        raise GoatlabInputError(f"{p}: not a readable .npz model file ({reason})") from None
+    tag = arrays.pop("format", None)
+    check_format({"format": str(tag) if tag is not None and tag.dtype.kind == "U" and tag.ndim == 0 else None},
+                 MODEL_FORMAT, p)  # fmt: skip
     missing = [k for k in _REQUIRED if k not in arrays]
     if missing:
         raise GoatlabInputError(f"{p}: goat model lacks the fields {', '.join(missing)}")

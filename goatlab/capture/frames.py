@@ -145,7 +145,8 @@ def _encode_png(image: np.ndarray) -> bytes:
 def _read_png(path: Path) -> np.ndarray:
     if not path.is_file():
         raise GoatlabInputError(f"{path}: file not found")
-    image = cv2.imdecode(np.frombuffer(path.read_bytes(), dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    data = path.read_bytes()
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     if image is None:
         raise GoatlabInputError(f"{path}: not a readable image")
     return image

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -253,6 +254,10 @@ class RecordedFrame:
     ir: np.ndarray | None
 
 
+class RecordingWarning(UserWarning):
+    """A recording was read in part (it ends in a damaged or cut-off part)."""
+
+
 class Recording:
     """An opened Azure Kinect recording: ``len()``, iteration and :meth:`frame` give :class:`RecordedFrame`.
 
@@ -275,9 +280,13 @@ class Recording:
         self.intrinsics = self._registration.intrinsics
         pts: dict[str, list[int]] = {name: [] for name in streams}
         kind = {s.index: name for name, s in streams.items()}
-        for packet in container.demux(*streams.values()):
-            if packet.size and packet.pts is not None:
-                pts[kind[packet.stream.index]].append(packet.pts)
+        try:
+            for packet in container.demux(*streams.values()):
+                if packet.size and packet.pts is not None:
+                    pts[kind[packet.stream.index]].append(packet.pts)
+        except av.error.FFmpegError as e:  # a recording cut short (a crash, a full disk): keep what is whole
+            warnings.warn(f"{path}: the file ends in a damaged or cut-off part ({e.strerror}); reading "
+                          f"the {len(pts['depth'])} captures before it", RecordingWarning, stacklevel=3)  # fmt: skip
         self._pts = {name: np.array(sorted(p), dtype=np.int64) for name, p in pts.items()}
         if len(self._pts["depth"]) == 0:
             raise GoatlabInputError(f"{path}: the depth track holds no image")
@@ -330,35 +339,55 @@ class Recording:
                 if match[i] >= 0:
                     wanted.setdefault((name, int(match[i])), []).append(i)
         need = {i: 1 + sum(int(match[i] >= 0) for match in self._match.values()) for i in range(start, stop)}
-        # Seek to the previous capture's depth image: a seek lands on the depth packet itself, and the
-        # colour and IR images of capture ``start`` may be stored just before its depth image.
-        if start == 0:
-            self._container.seek(0)
-        else:
-            self._container.seek(int(self._pts["depth"][start - 1]), stream=self._streams["depth"], backward=True)
+        self._rewind(start)
         kind = {s.index: name for name, s in self._streams.items()}
         parts: dict[int, dict[str, np.ndarray]] = {}
         i = start
-        for packet in self._container.demux(*self._streams.values()):
-            name = kind[packet.stream.index]
-            users = wanted.get((name, packet.pts), []) if packet.size else []
-            if not users:
-                continue
-            image = self._decode(name, packet)
-            for user in users:
-                parts.setdefault(user, {})[name] = image
-            while i < stop and len(parts.get(i, {})) == need[i]:
-                yield self._assemble(i, parts.pop(i))
-                i += 1
-            if i == stop:
-                return
+        try:
+            for packet in self._container.demux(*self._streams.values()):
+                name = kind[packet.stream.index]
+                users = wanted.get((name, packet.pts), []) if packet.size else []
+                if not users:
+                    continue
+                image = self._decode(name, packet)
+                for user in users:
+                    parts.setdefault(user, {})[name] = image
+                while i < stop and len(parts.get(i, {})) == need[i]:
+                    yield self._assemble(i, parts.pop(i))
+                    i += 1
+                if i == stop:
+                    return
+        except av.error.FFmpegError as e:
+            raise GoatlabInputError(f"{self.path}: capture {i} does not read ({e.strerror}; "
+                                    "the file may be truncated)") from None  # fmt: skip
         raise GoatlabInputError(f"{self.path}: capture {i} is incomplete (the file may be truncated)")
+
+    def _rewind(self, start: int) -> None:
+        """Go back to just before capture ``start``: to the previous capture's depth image (a seek
+        lands on the depth packet itself, and the colour and IR images of capture ``start`` may be
+        stored just before its depth image). A file without a usable index (cut short) is opened
+        again and read from its start instead."""
+        try:
+            if start == 0:
+                self._container.seek(0)
+            else:
+                self._container.seek(int(self._pts["depth"][start - 1]), stream=self._streams["depth"], backward=True)
+            return
+        except av.error.FFmpegError:
+            pass
+        indices = {name: s.index for name, s in self._streams.items()}
+        self._container.close()
+        self._container = av.open(str(self.path))
+        self._streams = {name: self._container.streams[i] for name, i in indices.items()}
 
     def _decode(self, name: str, packet: av.Packet) -> np.ndarray:
         """A packet's image: (H, W) uint16 for depth and IR (big-endian in the file), (H, W, 3) uint8 RGB colour."""
         ctx = self._streams[name].codec_context
         if name == "color":
-            frames = packet.decode()
+            try:
+                frames = packet.decode()
+            except av.error.FFmpegError:
+                frames = []
             if not frames:
                 raise GoatlabInputError(f"{self.path}: the colour image at {packet.pts} does not decode")
             return frames[0].to_ndarray(format="rgb24")

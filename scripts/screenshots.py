@@ -1,7 +1,7 @@
 """Screenshots of the browser apps for the docs: ``docs/img/ui_annotate.png`` and ``docs/img/ui_rig.png``.
 
 Runs each app on 127.0.0.1 on sample data copied to a temporary folder (nothing in the repository is
-changed but the two pictures) and photographs it in headless chromium (``goatlab.ui.common.Browser``):
+changed but the two pictures) and photographs it in headless chromium (``tests/browser.py``):
 the annotate app half way through a scan (its first landmarks taken from the sample's ground truth,
 one marked unsure), the rig app with the right elbow selected, bent, and its weights as a heat map.
 
@@ -12,18 +12,21 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 from goatlab.ui.annotate import AnnotateApp
-from goatlab.ui.common import Browser, free_port, start_server, wait_for
+from goatlab.ui.common import start_server
 from goatlab.ui.rig import RigApp
 
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, write_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, load_model
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))  # the browser driver of the tests (not part of the package)
+from browser import Browser, free_port, wait_for  # noqa: E402
 FRAME = REPO / "sample_data" / "synth" / "goat_000" / "standing_00"
 ANNOTATED = 20  # landmarks already placed in the annotate picture
 

@@ -1,6 +1,6 @@
 """Screenshots of the live view and the studio for the docs: ``docs/img/ui_live.png`` and ``docs/img/ui_studio.png``.
 
-Runs each app on 127.0.0.1 and photographs it in headless chromium (``goatlab.ui.common.Browser``);
+Runs each app on 127.0.0.1 and photographs it in headless chromium (``tests/browser.py``);
 nothing in the repository changes but the two pictures:
 
 - live: its default source, the sample walk of ``sample_data/sequence``, paused once four frames
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -23,11 +24,13 @@ import torch
 
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
-from goatlab.ui.common import Browser, free_port, start_server, wait_for
+from goatlab.ui.common import start_server
 from goatlab.ui.live import LiveApp, source_opener
 from goatlab.ui.studio import StudioApp
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))  # the browser driver of the tests (not part of the package)
+from browser import Browser, free_port, wait_for  # noqa: E402
 SAMPLE = REPO / "sample_data" / "synth"
 GOOD_FRAMES = 4  # fitted well before the live picture is taken
 

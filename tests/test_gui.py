@@ -11,13 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from goatlab.ui.common import Browser, chromium_missing, free_port, is_loopback, start_server, wait_for
+from browser import Browser, chromium_missing, free_port, wait_for
 
 from goatlab.annotate.picking import ray_mesh_hit
 from goatlab.cli import main as cli_main
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import read_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, load_model
+from goatlab.ui.common import is_loopback, start_server
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_SCAN = REPO / "sample_data" / "synth" / "goat_000" / "standing_00" / "scan.ply"
@@ -57,10 +58,10 @@ def _saved(path: Path) -> dict[str, str]:
         return {}
 
 
-def _changed(pixels: np.ndarray, before: np.ndarray) -> np.ndarray | None:
-    """``pixels`` as int when they differ visibly from ``before`` (a moved mesh), else None."""
+def _changed(pixels: np.ndarray, before: np.ndarray) -> list[np.ndarray]:
+    """``[pixels as int]`` when they differ visibly from ``before`` (a moved mesh), else ``[]``."""
     now = pixels.astype(int)
-    return now if np.abs(now - before).max() > 50 else None
+    return [now] if np.abs(now - before).max() > 50 else []
 
 
 def _drawn(pixels: np.ndarray) -> bool:
@@ -128,8 +129,8 @@ def test_rig_deforms_around_a_moved_joint_and_saves_a_new_version(browser, tmp_p
         rest_pixels = browser.canvas_pixels(page).astype(int)
         app.set_pose(pose)
         assert app.gui.pose[1].value == 50  # the sliders show the selected joint's pose
-        bent_pixels = wait_for(lambda: _changed(browser.canvas_pixels(page), rest_pixels), 60, "the bent goat to be drawn",
-                               every=0.5)  # fmt: skip
+        [bent_pixels] = wait_for(lambda: _changed(browser.canvas_pixels(page), rest_pixels), 60,
+                                 "the bent goat to be drawn", every=0.5)  # fmt: skip
         bent = app.vertices.copy()
         app.move_joint(joint, app.posed_joints[joint] + [0.0, 0.0, 0.03])  # what the gizmo does at release
         assert np.abs(app.vertices - bent).max() > 0.01  # the forearm swings about the new pivot

@@ -21,7 +21,9 @@ from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.meshes import save_mesh
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
-from goatlab.ui.common import free_port, start_server, wait_for
+from browser import free_port, wait_for
+
+from goatlab.ui.common import start_server
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_data" / "synth"

@@ -169,6 +169,7 @@ def rebuilt_model(tmp_path_factory) -> Path:
     return save_model(build_template(TemplateConfig()), tmp_path_factory.mktemp("template") / "rebuilt.npz")
 
 
+@pytest.mark.slow  # 2.5 min on 2 quiet cores, 5 on busy ones
 def test_shipped_model_regenerates(rebuilt_model: Path) -> None:
     """`goatlab template --out ...` with the default seed rebuilds the shipped file: integer and text
     fields exactly, floats to 1e-9 (metres, or the field's own unit). Bytes are not compared: BLAS
@@ -187,6 +188,7 @@ def test_shipped_model_regenerates(rebuilt_model: Path) -> None:
 
 @pytest.mark.skipif(not os.environ.get("GOATLAB_CHECK_MODEL_BYTES"),
                     reason="opt-in (GOATLAB_CHECK_MODEL_BYTES=1): the bytes of floats differ between CPUs")  # fmt: skip
+@pytest.mark.slow
 def test_shipped_model_regenerates_bit_for_bit(rebuilt_model: Path) -> None:
     """On the machine that built the shipped file, the rebuild is the same bytes."""
     assert hashlib.sha256(rebuilt_model.read_bytes()).hexdigest() == \

@@ -1,0 +1,119 @@
+"""The headless-chromium driver of the browser tests and the screenshot scripts (Debian's chromium,
+WebGL in software, through playwright). Not part of the installed package: it needs a browser that a
+farm laptop running goatlab does not."""
+
+from __future__ import annotations
+
+import io
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+CHROMIUM = Path("/usr/bin/chromium")
+LOOPBACK = "127.0.0.1"
+# Playwright's own waits (a click, a selector): generous, as a loaded machine renders in software.
+ACTION_TIMEOUT_MS = 120_000
+
+
+def chromium_missing() -> str | None:
+    """Why the browser driver cannot run here (None when it can)."""
+    if not CHROMIUM.is_file():
+        return f"{CHROMIUM} is not installed (Debian's chromium: apt-get install chromium)"
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "playwright is not installed (pip install playwright)"
+    return None
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 just now."""
+    with socket.socket() as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+class Browser:
+    """Headless chromium (Debian's, WebGL in software) driving a viser app through playwright.
+
+    Use as a context manager; :meth:`open` loads the app and waits until viser's client connected.
+    """
+
+    def __init__(self, width: int = 1280, height: int = 800) -> None:
+        self.viewport = {"width": width, "height": height}
+
+    def __enter__(self) -> Browser:
+        from playwright.sync_api import sync_playwright
+
+        self._pw = sync_playwright().start()
+        self.browser = self._pw.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=["--no-sandbox", "--disable-gpu"]
+        )
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.browser.close()
+        self._pw.stop()
+
+    def open(self, server: viser.ViserServer, timeout: float = 30.0) -> tuple[Any, viser.ClientHandle]:
+        """A new page on the app; returns (playwright page, the viser client it became)."""
+        before = set(server.get_clients())
+        page = self.browser.new_page(viewport=self.viewport)
+        page.set_default_timeout(ACTION_TIMEOUT_MS)
+        page.goto(f"http://{server.get_host()}:{server.get_port()}")
+        page.wait_for_selector("canvas", timeout=timeout * 1e3)
+        client = wait_for(lambda: next((c for i, c in server.get_clients().items() if i not in before), None),
+                          timeout, "the browser to connect")  # fmt: skip
+        return page, client
+
+    @staticmethod
+    def dismiss_notifications(page: Any) -> None:
+        """Close the notifications shown (viser's "software WebGL" one, the app's own)."""
+        page.evaluate("document.querySelectorAll('.mantine-Notification-closeButton').forEach(b => b.click())")
+        page.wait_for_timeout(600)  # the closing animation
+
+    @staticmethod
+    def canvas_pixels(page: Any) -> np.ndarray:
+        """(H, W, 3) uint8 screenshot of the 3D view (the WebGL canvas)."""
+        from PIL import Image
+
+        png = page.locator("canvas").first.screenshot()
+        return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+    def settle(self, page: Any, seconds: float = 2.0) -> None:
+        """Close the notifications, then wait until the software renderer's frames stop changing
+        (labels appear late: their font loads after the scene)."""
+        time.sleep(seconds)
+        self.dismiss_notifications(page)
+        last = self.canvas_pixels(page)
+
+        def still() -> bool:
+            nonlocal last
+            time.sleep(1.0)
+            now = self.canvas_pixels(page)
+            same, last = np.array_equal(now, last), now
+            return same
+
+        wait_for(still, 30, "the view to settle", every=0.0)
+
+    @staticmethod
+    def click_canvas(page: Any, u: float, v: float) -> None:
+        """Click the 3D view at (u, v), fractions of its width and height from the top left."""
+        box = page.locator("canvas").first.bounding_box()
+        page.mouse.click(box["x"] + u * box["width"], box["y"] + v * box["height"])
+
+
+def wait_for(probe: Callable[[], Any], timeout: float, what: str, every: float = 0.05) -> Any:
+    """Poll ``probe()`` until it returns something truthy; raise TimeoutError naming ``what``."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = probe()
+        if value:
+            return value
+        time.sleep(every)
+    raise TimeoutError(f"waited {timeout:.0f} s for {what}")

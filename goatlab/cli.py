@@ -149,16 +149,16 @@ def cmd_register(args: argparse.Namespace) -> None:
     if args.split:
         entries = [e for e in entries if e.split == args.split]
     ready = [e for e in entries if e.landmarks is not None]
+    if not ready:
+        raise GoatlabInputError(f"{src}: no scan with landmarks to register ({len(entries)} scans, none with a "
+                                "<stem>.landmarks.json beside it)")  # fmt: skip
     for e in entries:
         if e.landmarks is None:
-            print(f"goatlab: skipping {e.scan}: no landmark file beside it", file=sys.stderr)
-    if not ready:
-        raise GoatlabInputError(f"{src}: no scan with landmarks to register")
-    jobs = []
-    for e in ready:
-        rel = Path(e.goat_id, e.frame_id) if e.goat_id and e.frame_id else Path(e.scan.stem)
-        jobs.append(Job(str(rel), out / rel, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
-                                               "goat_id": e.goat_id, "frame_id": e.frame_id}))  # fmt: skip
+            print(f"skipping {e.scan}: no landmark file beside it")
+    if not args.verbose:  # the cluster's own log lines (dashboard notes and the like)
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+    jobs = [Job(e.job_id, out / e.job_id, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
+                                           "goat_id": e.goat_id, "frame_id": e.frame_id}) for e in ready]  # fmt: skip
     results = run_batch(jobs, register_job, scheduler=args.scheduler, workers=args.workers, progress=not args.json)
     summary = {"format": "goatlab.register-batch/1", "out": str(out),
                "done": sum(r.status == "done" for r in results), "skipped": sum(r.status == "skipped" for r in results),
@@ -205,10 +205,10 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
         if args.max_frames:
             frames = itertools.islice(frames, args.max_frames)
 
-        def progress(o) -> None:
+        def progress(o) -> None:  # on stdout: stderr holds nothing but a refusal
             if not args.json:
                 what = f"{o.fit.quality['flag']}, chamfer {o.fit.metrics['chamfer']:.1f} mm" if o.fit else o.error
-                print(f"  frame {o.name}: {what}", file=sys.stderr)
+                print(f"  frame {o.name}: {what}", flush=True)
 
         result = fit_source(frames, fitter, args.out, str(args.source), detector, progress)
     if args.json:

@@ -106,16 +106,19 @@ def frame_pictures(frame_dir: Path, out_dir: Path) -> list[Path]:
     from goatlab.capture import read_cameras, read_frame
     from goatlab.io.meshes import load_mesh
 
+    # Everything is read before anything is written: a damaged frame leaves no half-made pictures.
+    views = {cam.name: read_frame(frame_dir / "views" / cam.name) for cam in read_cameras(frame_dir / "cameras.json")}
+    scan = load_mesh(frame_dir / "scan.ply", units="m")
+    gt = load_mesh(frame_dir / "gt/mesh.ply", units="m")
     out_dir.mkdir(parents=True, exist_ok=True)
     tiles = []
-    for cam in read_cameras(frame_dir / "cameras.json"):
-        view = read_frame(frame_dir / "views" / cam.name)
+    for name, view in views.items():
         color = view.color.copy()
         if view.mask is not None:
             edge = cv2.morphologyEx(view.mask.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
             color[edge] = (255, 40, 40)
         pair = np.concatenate([color, _depth_colormap(view.depth)], axis=0)
-        cv2.putText(pair, cam.name, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 0), 2)
+        cv2.putText(pair, name, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 0), 2)
         tiles.append(pair)
     rows = [np.concatenate(tiles[i : i + 4], axis=1) for i in range(0, len(tiles), 4)]
     width = max(r.shape[1] for r in rows)
@@ -123,8 +126,6 @@ def frame_pictures(frame_dir: Path, out_dir: Path) -> list[Path]:
     views_png = out_dir / "views.png"
     grid = np.concatenate(rows, axis=0)
     cv2.imwrite(str(views_png), cv2.cvtColor(cv2.resize(grid, (grid.shape[1] // 2, grid.shape[0] // 2)), cv2.COLOR_RGB2BGR))
-    scan = load_mesh(frame_dir / "scan.ply", units="m")
-    gt = load_mesh(frame_dir / "gt/mesh.ply", units="m")
     paths = [views_png]
     for name, mesh in (("scan", scan), ("ground_truth", gt)):
         paths.append(render(mesh.vertices, mesh.faces, out_dir / f"{name}.png", view="three_quarter",

@@ -330,10 +330,10 @@ def test_bad_frame_folders_are_refused(tmp_path) -> None:
         ("depth.png", None, "depth.png: file not found"),
         ("depth.png", np.zeros((6, 8), np.uint8), "16-bit"),
         ("color.png", np.zeros((6, 8), np.uint8), "8-bit RGB"),
-        ("color.png", np.zeros((6, 9, 3), np.uint8), "same size"),
-        ("mask.png", np.zeros((5, 8), np.uint8), "mask"),
+        ("color.png", np.zeros((6, 9, 3), np.uint8), "color.png: is for a 9x6 image"),
+        ("mask.png", np.zeros((5, 8), np.uint8), "mask.png: is for a 8x5 image"),
         ("intrinsics.json", json.dumps({**small.to_json(), "fx": float("nan")}), "fx"),
-        ("intrinsics.json", json.dumps({**small.to_json(), "width": 9}), "intrinsics say"),
+        ("intrinsics.json", json.dumps({**small.to_json(), "width": 9}), "intrinsics.json: is for a 9x6 image"),
         ("intrinsics.json", "{not json", "not valid JSON"),
     ]
     for name, content, words in cases:

@@ -7,10 +7,12 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import trimesh
 
 from goatlab.cli import main
+from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.io.landmarks import Landmark, LandmarkSet, write_landmarks, write_pp
 from goatlab.io.meshes import save_mesh
 from goatlab.model import ModelData
@@ -53,9 +55,15 @@ def test_measure_model_mesh_fit_folder_and_foreign_mesh(capsys, tmp_path, model_
     assert code == 0 and m == json.loads((tmp_path / "m.json").read_text())
     for k in ("body_length", "body_height", "hip_height", "chest_width", "hip_width", "chest_girth"):
         assert m[k] == pytest.approx(mean[k], abs=0.01)
-    # A fit folder (rest.ply inside) measures the same.
-    code, out, _ = _run(capsys, "measure", str(tmp_path), "--json")
+    # A fit folder (its rest.ply) measures the same; an unfinished one (no fit.json) is refused.
+    fit = FitResult(np.zeros(model_data.num_betas), np.zeros((model_data.num_joints, 3)), np.zeros(3), 1.0,
+                    FitSource("scan.ply"))  # fmt: skip
+    write_fit_dir(tmp_path / "fit", fit, model_data.v_template, model_data.v_template, model_data.f)
+    code, out, _ = _run(capsys, "measure", str(tmp_path / "fit"), "--json")
     assert json.loads(out)["body_height"] == pytest.approx(m["body_height"], abs=0.01)
+    (tmp_path / "fit" / "fit.json").unlink()
+    code, _, err = _run(capsys, "measure", str(tmp_path / "fit"))
+    assert code == 2 and "unfinished fit" in err
     # The base mesh before subdivision is another topology: measured from landmarks, in millimetres.
     base = trimesh.Trimesh(model_data.extras["base_vertices"] * 1000.0, model_data.extras["base_faces"], process=False)
     save_mesh(tmp_path / "scan_mm.ply", base.vertices, base.faces)

@@ -302,8 +302,8 @@ def read_cameras(path: str | os.PathLike) -> list[Camera]:
     p = Path(path)
     doc = read_json_format(p, CAMERAS_FORMAT)
     entries = doc.get("cameras")
-    if not isinstance(entries, list):
-        raise GoatlabInputError(f"{p}: 'cameras' must be a list")
+    if not isinstance(entries, list) or not entries:
+        raise GoatlabInputError(f"{p}: 'cameras' must be a non-empty list")
     cameras = [Camera.from_json(e, source=str(p)) for e in entries]
     names = [c.name for c in cameras]
     if len(set(names)) != len(names):

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import cv2
@@ -129,6 +131,12 @@ def read_frame(folder: str | os.PathLike) -> RGBDFrame:
     if (src / MASK_FILE).exists():
         raw = _read_png(src / MASK_FILE)
         mask = raw.any(axis=2) if raw.ndim == 3 else raw != 0
+    # Sizes that disagree: the message names the file that differs from the depth image.
+    for name, size in ((INTRINSICS_FILE, intrinsics.shape), (COLOR_FILE, color.shape[:2]),
+                       (MASK_FILE, None if mask is None else mask.shape)):  # fmt: skip
+        if size is not None and tuple(size) != depth.shape:
+            raise GoatlabInputError(f"{src / name}: is for a {size[1]}x{size[0]} image, but {DEPTH_FILE} is "
+                                    f"{depth.shape[1]}x{depth.shape[0]}")  # fmt: skip
     try:
         return RGBDFrame(depth, color, intrinsics, mask)
     except GoatlabInputError as e:
@@ -142,11 +150,38 @@ def _encode_png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_damage(data: bytes) -> str | None:
+    """What is wrong with a PNG's chunk structure (None when every chunk is whole and its CRC
+    right, up to IEND). Checked before decoding because libpng reports damage on the process's
+    stderr, around the refusal."""
+    if not data.startswith(_PNG_SIGNATURE):
+        return "not a PNG file"
+    at = len(_PNG_SIGNATURE)
+    while at + 12 <= len(data):
+        length = struct.unpack(">I", data[at : at + 4])[0]
+        end = at + 12 + length
+        if end > len(data):
+            return "cut short (truncated)"
+        kind = data[at + 4 : at + 8]
+        if zlib.crc32(data[at + 4 : end - 4]) != struct.unpack(">I", data[end - 4 : end])[0]:
+            return f"damaged (bad checksum in its {kind.decode('latin-1')!r} chunk)"
+        if kind == b"IEND":
+            return None
+        at = end
+    return "cut short (truncated)"
+
+
 def _read_png(path: Path) -> np.ndarray:
     if not path.is_file():
         raise GoatlabInputError(f"{path}: file not found")
     data = path.read_bytes()
-    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    damage = _png_damage(data)
+    if damage is not None:
+        raise GoatlabInputError(f"{path}: {damage}")
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise GoatlabInputError(f"{path}: not a readable image")
     return image

@@ -68,11 +68,21 @@ _BOTTOM_VOXEL = 2  # a blob's bottom is the height of its third-lowest voxel (on
 _DOWNWARD_TILT_DEG = 60.0  # a camera tilted more than this sees no legs: floor contact is not asked
 
 
+class SourceFault(GoatlabInputError):
+    """A fault of the source, not of the frame: every later frame of the stream repeats it (the
+    intrinsics, the kind or units of the depth), so a stream stops on it instead of retrying."""
+
+
 class BadDepth(GoatlabInputError):
     """The depth image cannot be used: not 2-D, no readings, infinite or negative values, wrong units."""
 
 
-class WrongIntrinsics(GoatlabInputError):
+class DepthFormatError(BadDepth, SourceFault):
+    """The depth is of the wrong kind (not 2-D, not uint16 millimetres or float metres, float in
+    millimetres): the source sends every frame so."""
+
+
+class WrongIntrinsics(SourceFault):
     """The intrinsics do not fit the depth image (size) or no depth camera has them (field of view)."""
 
 
@@ -232,13 +242,13 @@ def _depth_mm(depth: np.ndarray) -> np.ndarray:
     """(H, W) uint16 millimetres from uint16 millimetres or float metres (BadDepth on bad input)."""
     d = np.asarray(depth)
     if d.ndim != 2:
-        raise BadDepth(f"depth must be a 2-D image, got shape {d.shape}")
+        raise DepthFormatError(f"depth must be a 2-D image, got shape {d.shape}")
     if d.dtype == np.uint16:
         if not d.any():
             raise BadDepth("depth has no reading: every pixel is 0")
         return d
     if not np.issubdtype(d.dtype, np.floating):
-        raise BadDepth(f"depth must be uint16 millimetres or float metres, got {d.dtype}")
+        raise DepthFormatError(f"depth must be uint16 millimetres or float metres, got {d.dtype}")
     finite = np.isfinite(d)
     if np.isinf(d).any():
         raise BadDepth(f"depth has {int(np.isinf(d).sum())} infinite values")
@@ -249,7 +259,7 @@ def _depth_mm(depth: np.ndarray) -> np.ndarray:
         raise BadDepth(f"depth has {int((d[finite] < 0).sum())} negative values")
     median = float(np.median(d[readings]))
     if median > _METRES_MAX:
-        raise BadDepth(f"float depth must be in metres; its median is {median:.0f} (millimetres?)")
+        raise DepthFormatError(f"float depth must be in metres; its median is {median:.0f} (millimetres?)")
     return np.round(np.where(readings, d, 0.0) * 1e3).clip(0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from goatlab.io.atomic import atomic_write_text, previous_version_path
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format, read_json
-from goatlab.io.meshes import load_mesh, save_mesh
+from goatlab.io.meshes import check_goat_sized, load_mesh, save_mesh
 from goatlab.measure.measurements import Measurements
 from goatlab.model.model_file import ModelData
 
@@ -249,6 +249,7 @@ def read_rest_vertices(fit_dir: str | os.PathLike, model: ModelData) -> np.ndarr
     """
     rest = Path(fit_dir) / REST_PLY
     mesh = load_mesh(rest, units="m")
+    check_goat_sized(mesh.vertices, rest, "m")
     if mesh.vertices.shape != model.v_template.shape or not np.array_equal(mesh.faces, model.f):
         raise GoatlabInputError(
             f"{rest}: not the base model's topology ({len(mesh.vertices)} vertices, {len(mesh.faces)} faces; "

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from trimesh.registration import procrustes
 
-from goatlab.fit.fit_dir import find_fit_dirs, fit_goat_id, read_fit_dir, read_rest_vertices
+from goatlab.fit.fit_dir import FIT_JSON, find_fit_dirs, fit_goat_id, read_fit_dir, read_rest_vertices
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
 from goatlab.template.shape_space import pca_shape_space
@@ -314,7 +314,12 @@ def rest_shapes_from_fits(
         GoatlabInputError: no fit folders, a broken fit, a ``rest.ply`` of another topology.
     """
     dirs = find_fit_dirs(paths)
-    ids = [fit_goat_id(d, read_fit_dir(d)) for d in dirs]
+    fits = [read_fit_dir(d) for d in dirs]
+    for d, fit in zip(dirs, fits):
+        if len(fit.pose) != base.num_joints:
+            raise GoatlabInputError(f"{d / FIT_JSON}: the fit poses {len(fit.pose)} joints but the model has "
+                                    f"{base.num_joints}: made with another model? (give it with --model)")  # fmt: skip
+    ids = [fit_goat_id(d, fit) for d, fit in zip(dirs, fits)]
     return np.stack([read_rest_vertices(d, base) for d in dirs]), ids, dirs
 
 

@@ -299,6 +299,16 @@ def read_pp(path: str | os.PathLike, units: str = "m", allow_extra: bool = False
     return result.in_units("m")
 
 
+def read_landmark_file(path: str | os.PathLike) -> LandmarkSet:
+    """A landmark file of either kind: MeshLab ``.pp`` (metres) or goatlab ``*.landmarks.json``.
+
+    Raises:
+        GoatlabInputError: as :func:`read_pp` and :func:`read_landmarks`.
+    """
+    p = Path(path)
+    return read_pp(p) if p.suffix.lower() == ".pp" else read_landmarks(p)
+
+
 def write_pp(path: str | os.PathLike, landmarks: LandmarkSet, keep_previous: bool = True) -> Path:
     """Write ``landmarks`` as a MeshLab PickPoints ``.pp`` file in its own units, atomically.
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from goatlab.io.errors import GoatlabInputError
-from goatlab.io.landmarks import read_landmarks, read_pp
+from goatlab.io.errors import GoatlabInputError, naming
+from goatlab.io.landmarks import read_landmark_file
 from goatlab.io.meshes import check_goat_sized, load_mesh
 from goatlab.measure.measurements import Measurements, measure_from_keypoints, measure_from_landmarks
 from goatlab.model.model_file import ModelData
@@ -34,11 +34,6 @@ def measure_model_mesh(model: ModelData, vertices: np.ndarray, ground_z: float |
 
 def _has_model_topology(mesh: trimesh.Trimesh, model: ModelData) -> bool:
     return mesh.vertices.shape == model.v_template.shape and np.array_equal(mesh.faces, model.f)
-
-
-def _read_landmark_file(path: Path) -> dict[str, np.ndarray]:
-    lms = read_pp(path) if path.suffix.lower() == ".pp" else read_landmarks(path)
-    return lms.in_units("m").placed_positions()
 
 
 def measure_path(
@@ -62,18 +57,23 @@ def measure_path(
         GoatlabInputError: a missing file, a fit folder without ``rest.ply``, or a foreign mesh
             without landmarks.
     """
+    from goatlab.fit.fit_dir import REST_PLY, read_fit_dir
+
     p = Path(path)
     if p.is_dir():
-        rest = p / "rest.ply"
-        if not rest.is_file():
-            raise GoatlabInputError(f"{p}: not a fit folder (no rest.ply in it)")
-        p = rest
+        if not (p / REST_PLY).is_file():
+            raise GoatlabInputError(f"{p}: not a fit folder (no {REST_PLY} in it)")
+        read_fit_dir(p)  # a finished, readable fit: an unfinished or damaged one is not measured
+        p = p / REST_PLY
     mesh = load_mesh(p, units)
     check_goat_sized(mesh.vertices, p, units)
     if landmarks is not None:
-        return measure_from_landmarks(mesh, _read_landmark_file(Path(landmarks))), "landmarks"
+        points = read_landmark_file(landmarks).in_units("m").placed_positions()
+        with naming(p, landmarks):
+            return measure_from_landmarks(mesh, points), "landmarks"
     if _has_model_topology(mesh, model):
-        return measure_from_keypoints(mesh, model_keypoints(model, mesh.vertices)), "model keypoints"
+        with naming(p):
+            return measure_from_keypoints(mesh, model_keypoints(model, mesh.vertices)), "model keypoints"
     raise GoatlabInputError(
         f"{p}: the mesh ({len(mesh.vertices)} vertices) does not have the model's topology "
         f"({model.num_vertices} vertices); give its landmarks with --landmarks"

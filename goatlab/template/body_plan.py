@@ -23,6 +23,81 @@ _LEG_ZONE = 0.34
 _X_SCALE = 0.882
 
 
+# Joints of the mean doe's left side (mirrored to the right): x, y, z metres before the anatomy's
+# warp, and the share of the rump's rise that lifts it.
+_JOINTS: dict[str, tuple[float, float, float, float]] = {
+    "pelvis": (-0.25, 0.0, 0.63, 0.6),
+    "spine_lumbar": (-0.07, 0.0, 0.645, 0.3),
+    "spine_thoracic": (0.10, 0.0, 0.635, 0.0),
+    "withers": (0.27, 0.0, 0.63, 0.0),
+    "belly": (-0.01, 0.0, 0.45, 0.0),
+    "neck_base": (0.39, 0.0, 0.61, 0.0),
+    "tail_1": (-0.40, 0.0, 0.70, 1.0),
+    "tail_2": (-0.425, 0.0, 0.74, 1.0),
+    "tail_3": (-0.44, 0.0, 0.775, 1.0),
+    "scapula_l": (0.29, 0.075, 0.62, 0.0),
+    "shoulder_l": (0.375, 0.085, 0.495, 0.0),
+    "elbow_l": (0.295, 0.088, 0.365, 0.0),
+    "carpus_l": (0.305, 0.078, 0.195, 0.0),
+    "fore_fetlock_l": (0.315, 0.075, 0.07, 0.0),
+    "fore_hoof_l": (0.33, 0.075, 0.028, 0.0),
+    "hip_l": (-0.27, 0.085, 0.585, 0.6),
+    "stifle_l": (-0.19, 0.098, 0.41, 0.0),
+    "hock_l": (-0.33, 0.085, 0.225, 0.0),
+    "hind_fetlock_l": (-0.31, 0.08, 0.07, 0.0),
+    "hind_hoof_l": (-0.295, 0.08, 0.028, 0.0),
+}
+
+# The trunk's cross-sections, tail to neck: x, top z, bottom z, half width, taper.
+_TRUNK_KEYS = np.array([
+    [-0.425, 0.675, 0.585, 0.040, -0.1],
+    [-0.370, 0.710, 0.495, 0.085, 0.35],
+    [-0.250, 0.717, 0.427, 0.100, 0.4],
+    [-0.120, 0.717, 0.377, 0.108, 0.15],
+    [0.000, 0.718, 0.332, 0.122, 0.15],
+    [0.120, 0.710, 0.326, 0.116, 0.05],
+    [0.220, 0.704, 0.330, 0.106, -0.15],
+    [0.320, 0.702, 0.352, 0.096, -0.35],
+    [0.400, 0.655, 0.405, 0.085, -0.3],
+    [0.470, 0.575, 0.455, 0.048, -0.1],
+])  # fmt: skip
+
+# A point of the plan: a joint with an offset (metres of the mean doe, scaled by size), or, with no
+# joint, a point of the mean plan warped by the anatomy.
+_Point = tuple[str | None, tuple[float, float, float]]
+_AT = (0.0, 0.0, 0.0)
+
+# The legs, left side (mirrored), in the order their primitives are made:
+#   ("limb", bone, part, blend, a, b, radii at a, radii at b, child)   tapered elliptical limb from a to b
+#   ("ellipsoid", bone, part, blend, centre, radii, widened by the hips)
+# Radii and blends are metres of the mean doe, scaled by size.
+_LEGS: tuple[tuple, ...] = (
+    ("limb", "scapula_l", "body", 0.035, ("scapula_l", (0.02, -0.02, 0.05)), ("shoulder_l", _AT), (0.022, 0.06),
+     (0.035, 0.05), "shoulder_l"),
+    ("limb", "shoulder_l", "fore_legs", 0.05, ("shoulder_l", _AT), ("elbow_l", _AT), (0.038, 0.046), (0.038, 0.042),
+     "elbow_l"),
+    ("limb", "elbow_l", "fore_legs", 0.02, ("elbow_l", _AT), ("carpus_l", _AT), (0.030, 0.034), (0.021, 0.023),
+     "carpus_l"),
+    ("ellipsoid", "carpus_l", "fore_legs", 0.015, ("carpus_l", _AT), (0.024, 0.023, 0.03), False),
+    ("limb", "carpus_l", "fore_legs", 0.012, ("carpus_l", _AT), ("fore_fetlock_l", _AT), (0.0165, 0.0175),
+     (0.0155, 0.0165), "fore_fetlock_l"),
+    ("limb", "fore_fetlock_l", "fore_legs", 0.01, ("fore_fetlock_l", _AT), ("fore_hoof_l", (0.01, 0.0, 0.0)),
+     (0.0175, 0.019), (0.0165, 0.0175), "fore_hoof_l"),
+    ("limb", "hip_l", "hind_legs", 0.04, ("hip_l", (-0.02, -0.02, 0.04)), ("stifle_l", _AT), (0.055, 0.08),
+     (0.042, 0.046), "stifle_l"),
+    ("ellipsoid", "hip_l", "hind_legs", 0.05, (None, (-0.33, 0.05, 0.54)), (0.048, 0.048, 0.10), True),  # thigh's rear
+    ("limb", "stifle_l", "hind_legs", 0.02, ("stifle_l", _AT), ("hock_l", _AT), (0.036, 0.048), (0.018, 0.026),
+     "hock_l"),
+    ("ellipsoid", "hock_l", "hind_legs", 0.012, ("hock_l", (-0.018, 0.0, 0.012)), (0.02, 0.016, 0.024), False),
+    ("limb", "hock_l", "hind_legs", 0.012, ("hock_l", _AT), ("hind_fetlock_l", _AT), (0.016, 0.0175),
+     (0.0155, 0.0165), "hind_fetlock_l"),
+    ("limb", "hind_fetlock_l", "hind_legs", 0.01, ("hind_fetlock_l", _AT), ("hind_hoof_l", (0.01, 0.0, 0.0)),
+     (0.0175, 0.019), (0.0165, 0.0175), "hind_hoof_l"),
+)  # fmt: skip
+
+# The tail's three segments: from joint, to joint (None: the tip), radius at each end (metres).
+_TAIL = (("tail_1", "tail_2", 0.024, 0.019), ("tail_2", "tail_3", 0.019, 0.015), ("tail_3", None, 0.015, 0.011))
+
 @dataclasses.dataclass
 class Probe:
     """A landmark probe: the landmark is where the ray from ``origin`` along ``direction`` first
@@ -79,28 +154,9 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
 
     # ---- joints (left side; mirrored below) ----
     J: dict[str, tuple[float, float, float]] = {
-        "pelvis": (-0.25, 0.0, 0.63 + rise * 0.6),
-        "spine_lumbar": (-0.07, 0.0, 0.645 + rise * 0.3),
-        "spine_thoracic": (0.10, 0.0, 0.635),
-        "withers": (0.27, 0.0, 0.63),
-        "belly": (-0.01, 0.0, 0.45),
-        "neck_base": (0.39, 0.0, 0.61),
-        "tail_1": (-0.40, 0.0, 0.70 + rise),
-        "tail_2": (-0.425, 0.0, 0.74 + rise),
-        "tail_3": (-0.44, 0.0, 0.775 + rise),
-        "scapula_l": (0.29, 0.075, 0.62),
-        "shoulder_l": (0.375, 0.085, 0.495),
-        "elbow_l": (0.295, 0.088, 0.365),
-        "carpus_l": (0.305, 0.078, 0.195),
-        "fore_fetlock_l": (0.315, 0.075, 0.07),
-        "fore_hoof_l": (0.33, 0.075, 0.028),
-        "hip_l": (-0.27, 0.085, 0.585 + rise * 0.6),
-        "stifle_l": (-0.19, 0.098, 0.41),
-        "hock_l": (-0.33, 0.085, 0.225),
-        "hind_fetlock_l": (-0.31, 0.08, 0.07),
-        "hind_hoof_l": (-0.295, 0.08, 0.028),
-        "udder": (-0.235, 0.0, 0.40 + 0.5 * (rise - 0.025)),  # hangs from the rear underline
+        name: (x, y, z + rise * share) for name, (x, y, z, share) in _JOINTS.items()
     }
+    J["udder"] = (-0.235, 0.0, 0.40 + 0.5 * (rise - 0.025))  # hangs from the rear underline, which the rump lifts
     # Does with bigger udders stand wider behind: the hind limbs below the hip move apart.
     spread = 0.03 * max(an.udder_size - 1.0, 0.0)
     for joint in ("stifle_l", "hock_l", "hind_fetlock_l", "hind_hoof_l"):
@@ -142,19 +198,7 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
     prims: list[Primitive] = []
 
     # ---- trunk ----
-    # x, top z, bottom z, half width, taper
-    keys = np.array([
-        [-0.425, 0.675, 0.585, 0.040, -0.1],
-        [-0.370, 0.710, 0.495, 0.085, 0.35],
-        [-0.250, 0.717, 0.427, 0.100, 0.4],
-        [-0.120, 0.717, 0.377, 0.108, 0.15],
-        [0.000, 0.718, 0.332, 0.122, 0.15],
-        [0.120, 0.710, 0.326, 0.116, 0.05],
-        [0.220, 0.704, 0.330, 0.106, -0.15],
-        [0.320, 0.702, 0.352, 0.096, -0.35],
-        [0.400, 0.655, 0.405, 0.085, -0.3],
-        [0.470, 0.575, 0.455, 0.048, -0.1],
-    ])  # fmt: skip
+    keys = _TRUNK_KEYS
     top = keys[:, 1].copy()
     top[keys[:, 0] < 0.1] += rise * np.clip((0.1 - keys[keys[:, 0] < 0.1, 0]) / 0.35, 0, 1)
     # Chest depth deepens the chest and barrel, fading out over the flank (the stifles sit there).
@@ -194,22 +238,21 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
 
     I3 = np.eye(3)
 
-    # ---- fore limbs ----
-    lb = s(0.035)
-    limb(wj["scapula_l"] + s(np.array([0.02, -0.02, 0.05])), wj["shoulder_l"], s(np.array([0.022, 0.06])), s(np.array([0.035, 0.05])), "scapula_l", "body", lb, child="shoulder_l")
-    limb(wj["shoulder_l"], wj["elbow_l"], s(np.array([0.038, 0.046])), s(np.array([0.038, 0.042])), "shoulder_l", "fore_legs", s(0.05), child="elbow_l")
-    limb(wj["elbow_l"], wj["carpus_l"], s(np.array([0.030, 0.034])), s(np.array([0.021, 0.023])), "elbow_l", "fore_legs", s(0.02), child="carpus_l")
-    ellipsoid(wj["carpus_l"], I3, s(np.array([0.024, 0.023, 0.03])), "carpus_l", "fore_legs", s(0.015))
-    limb(wj["carpus_l"], wj["fore_fetlock_l"], s(np.array([0.0165, 0.0175])), s(np.array([0.0155, 0.0165])), "carpus_l", "fore_legs", s(0.012), child="fore_fetlock_l")
-    limb(wj["fore_fetlock_l"], wj["fore_hoof_l"] + s(np.array([0.01, 0, 0])), s(np.array([0.0175, 0.019])), s(np.array([0.0165, 0.0175])), "fore_fetlock_l", "fore_legs", s(0.01), child="fore_hoof_l")
+    # ---- legs ----
+    def point(spec: _Point) -> np.ndarray:
+        joint, offset = spec
+        if joint is None:
+            return W(offset)
+        return wj[joint] + s(np.array(offset)) if offset != _AT else wj[joint]
 
-    # ---- hind limbs ----
-    limb(wj["hip_l"] + s(np.array([-0.02, -0.02, 0.04])), wj["stifle_l"], s(np.array([0.055, 0.08])), s(np.array([0.042, 0.046])), "hip_l", "hind_legs", s(0.04), child="stifle_l", lateral=(0.0, 1.0, 0.0))
-    ellipsoid(W((-0.33, 0.05, 0.54)), I3, s(np.array([0.048, 0.048, 0.10])) * np.array([1.0, hipw, 1.0]), "hip_l", "hind_legs", s(0.05))  # the thigh's rear
-    limb(wj["stifle_l"], wj["hock_l"], s(np.array([0.036, 0.048])), s(np.array([0.018, 0.026])), "stifle_l", "hind_legs", s(0.02), child="hock_l")
-    ellipsoid(wj["hock_l"] + s(np.array([-0.018, 0.0, 0.012])), I3, s(np.array([0.02, 0.016, 0.024])), "hock_l", "hind_legs", s(0.012))
-    limb(wj["hock_l"], wj["hind_fetlock_l"], s(np.array([0.016, 0.0175])), s(np.array([0.0155, 0.0165])), "hock_l", "hind_legs", s(0.012), child="hind_fetlock_l")
-    limb(wj["hind_fetlock_l"], wj["hind_hoof_l"] + s(np.array([0.01, 0, 0])), s(np.array([0.0175, 0.019])), s(np.array([0.0165, 0.0175])), "hind_fetlock_l", "hind_legs", s(0.01), child="hind_hoof_l")
+    for kind, bone, part, blend, *rest in _LEGS:
+        if kind == "limb":
+            a, b, ra, rb, child = rest
+            limb(point(a), point(b), s(np.array(ra)), s(np.array(rb)), bone, part, s(blend), child=child)
+        else:
+            centre, radii, hip_wide = rest
+            r = s(np.array(radii)) * np.array([1.0, hipw, 1.0]) if hip_wide else s(np.array(radii))
+            ellipsoid(point(centre), I3, r, bone, part, s(blend))
 
     # ---- hooves: two toes each, with a cleft between them ----
     pitch = _rot_from_axes(np.array([0.9, 0.0, -0.3]), np.array([0.0, 1.0, 0.0]))
@@ -244,11 +287,8 @@ def body_plan(an: GoatAnatomy = GoatAnatomy()) -> BodyPlan:
 
     # ---- tail ----
     tip = wj["tail_3"] + s(np.array([-0.01, 0.0, 0.035]))
-    for a, b, ra, rb, bone, child in (
-        (wj["tail_1"], wj["tail_2"], 0.024, 0.019, "tail_1", "tail_2"),
-        (wj["tail_2"], wj["tail_3"], 0.019, 0.015, "tail_2", "tail_3"),
-        (wj["tail_3"], tip, 0.015, 0.011, "tail_3", None),
-    ):
+    for bone, child, ra, rb in _TAIL:
+        a, b = wj[bone], tip if child is None else wj[child]
         prims.append(Limb(bone=bone, part="tail", blend=s(0.015), a=a, b=b, ra=s(np.array([ra, ra * 0.8])), rb=s(np.array([rb, rb * 0.8])), lateral=np.array([0.0, 1.0, 0.0]), child=child))
 
     # ---- udder: a fore-aft attachment, two halves, two teats ----

@@ -191,7 +191,7 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
     if args.keypoints and args.detector:
         raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
     check_output_folder(args.out)
-    own = Path(args.source) / "keypoints.json"  # a frame folder's optional keypoints (interfaces.md)
+    own = Path(args.source) / "keypoints.json"  # a frame folder's optional 2D keypoints
     if args.keypoints or (own.is_file() and not args.detector):
         fixed = read_keypoints(args.keypoints or own)
         detector = lambda frame: fixed  # noqa: E731
@@ -298,9 +298,6 @@ def cmd_synth(args: argparse.Namespace) -> None:
               f"({', '.join(f'{k} {v:.2f}' for k, v in summary['mean_timings_s'].items())} per frame)")  # fmt: skip
 
 
-SAMPLE_FRAME = Path(__file__).resolve().parents[1] / "sample_data" / "synth" / "goat_000" / "standing_00"
-
-
 def cmd_synth_view(args: argparse.Namespace) -> None:
     from goatlab.synth.sequences import CATEGORIES
     from goatlab.synth.single_view import VIEWS, write_sequence
@@ -322,22 +319,17 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from goatlab.measure.measurements import Measurements
     from goatlab.model import GoatModel
     from goatlab.pictures import fit_on_frame_picture, measurement_picture
+    from goatlab.samples import DEMO_FRAME, DEMO_SOURCE
 
     out = check_output_folder(args.out)
-    view = SAMPLE_FRAME / "views" / "left"
-    if not (view / "depth.png").is_file():  # an installed goatlab without the repository's sample data
-        model = _model_data(args.model)
-        print(f"no sample frame at {view}; measuring the model's mean goat instead")
-        print(f"picture of the measured goat: {measurement_picture(model, out / 'measured_goat.png')}")
-        return
     torch.set_num_threads(1)
     model = GoatModel.load(args.model)
-    frame = read_frame(view)
+    frame = read_frame(DEMO_FRAME)
     frame.mask = None  # find the goat in the depth, as on a farm
-    print(f"fitting the goat model to one synthetic Azure Kinect frame ({view.relative_to(SAMPLE_FRAME.parents[2])}) ...")
+    print(f"fitting the goat model to one synthetic Azure Kinect frame ({DEMO_SOURCE} of sample_data/synth) ...")
     fit = FrameFitter(model).fit(observe(frame))
-    fit.write(out / "fit", FitSource(str(view), "goat_000", "standing_00"))
-    truth = Measurements.from_json_dict(json.loads((SAMPLE_FRAME / "gt" / "measurements.json").read_text()))
+    fit.write(out / "fit", FitSource(str(DEMO_FRAME), "goat_000", "standing_00"))
+    truth = Measurements.from_json_dict(json.loads((DEMO_FRAME / "truth.json").read_text()), str(DEMO_FRAME))
     print(f"fit: quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm, "
           f"{fit.timings_s['total']:.1f} s")  # fmt: skip
     print(f"  {'measure (mm)':<22} {'fitted':>8} {'truth':>8} {'error':>7}")

@@ -56,7 +56,7 @@ def test_live_sources(model_data) -> None:
     opener = source_opener("synthetic", model_data, 5, 0)
     walk = opener()
     assert isinstance(walk, SyntheticWalk) and len(walk) == 5 and opener() is walk  # a restart replays its frames
-    if SAMPLE_SEQUENCE.is_dir():  # a checkout ships the sample walk: the default
+    if SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir():  # a checkout ships the sample walk: the default
         sample = source_opener(None, model_data, 5, 0)()
         assert isinstance(sample, FolderSource) and len(sample) == 12 and sample.names[0] == "frame_000"
 

@@ -25,6 +25,7 @@ def test_wheel_has_no_generic_top_level_names(tmp_path) -> None:
     assert tops == {"goatlab"}, tops
     assert "goatlab/ui/__init__.py" in names and "goatlab/plugins/__init__.py" in names
     assert "goatlab/data/goat_model.npz" in names
+    assert {f"goatlab/data/demo_frame/{f}" for f in ("depth.png", "color.png", "intrinsics.json", "truth.json")} <= set(names)
 
 
 def test_namespaced_packages_resolve_to_the_repository_folders() -> None:

@@ -47,14 +47,15 @@ from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.measure.overlay import measurement_segments
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData
 from goatlab.plugins_registry import load_plugin
+from goatlab.samples import sample_data_dir
 from goatlab.synth.herd import sample_herd
 from goatlab.synth.single_view import single_view_cases
 from goatlab.ui.common import guarded, look_at_box, notify, serve_forever, start_server
 from goatlab.ui.overlays import draw_measurements, measurement_table, padded_box, remove_measurements
 
 KINECT, SYNTHETIC = "kinect", "synthetic"
-# The 12-frame walk shipped with the repository (``goatlab synth-view``); an installed goatlab has none.
-SAMPLE_SEQUENCE = Path(__file__).resolve().parents[1] / "sample_data" / "sequence"
+# The 12-frame sample walk (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none.
+SAMPLE_SEQUENCE: Path | None = None if sample_data_dir() is None else sample_data_dir() / "sequence"
 POINT_STRIDE = 3  # every third pixel of every third row: about 40,000 points of a 640x576 frame
 POINT_SIZE = 0.005  # metres
 CROP_MARGIN = 0.15  # metres: "around the goat" keeps the points this close to the last fit's box
@@ -123,7 +124,8 @@ def source_opener(source: str | None, model: ModelData, frames: int, seed: int) 
             command ends with one line instead of starting the server).
     """
     if source is None:
-        source = str(SAMPLE_SEQUENCE) if SAMPLE_SEQUENCE.is_dir() else SYNTHETIC
+        has_sample = SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir()
+        source = str(SAMPLE_SEQUENCE) if has_sample else SYNTHETIC
     if source == SYNTHETIC:
         walk = SyntheticWalk(model, frames, seed)
         return lambda: walk

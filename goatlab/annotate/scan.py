@@ -19,7 +19,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from goatlab.io.errors import GoatlabInputError
-from goatlab.io.meshes import POINT_SUFFIXES, UNITS_TO_METRES, UnitsWarning, guess_units, load_points
+from goatlab.io.meshes import UNITS_TO_METRES, UnitsWarning, guess_units, load_points
 
 
 @dataclasses.dataclass(eq=False)
@@ -147,8 +147,3 @@ def load_scan(path: str | os.PathLike, units: str | None = None) -> Scan:
             faces = np.asarray(loaded.faces, dtype=np.int64)
         colors = _vertex_colors(loaded, len(points))
     return Scan(p, points, faces, colors, file_units)
-
-
-def is_scan_file(path: str | os.PathLike) -> bool:
-    """Whether ``path`` has a suffix scans come in (it is not opened)."""
-    return Path(path).suffix.lower() in POINT_SUFFIXES

@@ -32,7 +32,7 @@ class SceneObject:
         albedo: (3,) float RGB in [0, 1] for the whole mesh, or (N, 3) per vertex (N = mesh vertices);
             uint8 input (0-255) is converted.
         ir_reflectivity: relative reflectivity at the depth camera's near-infrared wavelength (the rho of
-            sensor_stats.md's amplitude model; 1 = a white wall).
+            :mod:`goatlab.capture.sensor`'s amplitude model; 1 = a white wall).
         smooth: interpolate vertex normals across faces (curved surfaces); False uses face normals (boxes).
     """
 
@@ -75,7 +75,3 @@ class Scene:
 
     objects: list[SceneObject]
     background_rgb: tuple[float, float, float] = (0.55, 0.6, 0.65)
-
-    def objects_with_id(self, object_id: int) -> list[SceneObject]:
-        """The objects labelled ``object_id``."""
-        return [o for o in self.objects if o.object_id == object_id]

@@ -1,7 +1,9 @@
 """Names and topology of the goat rig: 41 joints, 32 annotation landmarks, part labels.
 
 These lists are part of goatlab's file interface (``joint_names`` and landmark names are stored in
-model and landmark files), so their order is fixed. See ``shared/spec/anatomy.md`` for the meaning.
+model and landmark files), so their order is fixed. The joints follow caprine anatomy, with udder joints so the
+udder moves apart from the legs; the landmarks are points annotators click on scans (``_l``/``_r``: the goat's
+own sides).
 Frame: metres, +Z up, +X toward the head, +Y to the goat's left.
 """
 
@@ -92,12 +94,6 @@ NUM_GIRTH_KEYPOINTS = 12
 
 # Part labels stored per vertex in the model (``part_labels``), as integer codes.
 PART_NAMES: tuple[str, ...] = ("body", "head", "neck", "fore_legs", "hind_legs", "udder", "tail", "ears")
-
-
-def parent_of(name: str) -> str | None:
-    """Parent joint name of ``name`` (None for the root)."""
-    p = PARENTS[JOINT_INDEX[name]]
-    return None if p < 0 else JOINT_NAMES[p]
 
 
 def mirror_name(name: str) -> str:

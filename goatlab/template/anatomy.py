@@ -1,8 +1,8 @@
 """Anatomical shape parameters of a Saanen doe and their spread in a herd.
 
 Each parameter is a dimensionless factor (1.0 for the template's mean doe, the paper's 6-18 month
-female Saanen means) except ``age_months``. Spreads follow ``shared/spec/goat_proportions.md``:
-heights CV ~5 %, lengths and girth 6-8 %, widths 10-17 %.
+female Saanen means) except ``age_months``. Spreads follow within-herd CVs reported for other goat
+populations (Moroccan, Hezhang): heights CV ~5 %, lengths and girth 6-8 %, widths 10-17 %.
 """
 
 from __future__ import annotations
@@ -28,10 +28,6 @@ class GoatAnatomy:
     udder_size: float = 1.0  # linear scale of the udder and teats
     rump_rise: float = 1.0  # how far the rump stands above the withers
 
-    def as_array(self) -> np.ndarray:
-        """(A,) the parameters in field order."""
-        return np.array(dataclasses.astuple(self), dtype=np.float64)
-
     @classmethod
     def names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
@@ -52,8 +48,8 @@ ANATOMY_SD: dict[str, float] = {
     "rump_rise": 0.4,
 }
 
-# Growth: withers height rises ~0.9 % per month from 6 to 18 months (Wendeng and Laoshan curves,
-# goat_proportions.md), relative to the 12-month doe the template stands for.
+# Growth: withers height rises ~0.9 % per month from 6 to 18 months (Wendeng and Laoshan doe
+# growth figures, Chinese dairy breeds), relative to the 12-month doe the template stands for.
 GROWTH_PER_MONTH = 0.009
 
 

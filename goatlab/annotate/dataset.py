@@ -1,6 +1,6 @@
 """The scans of a dataset and how far their annotation has come.
 
-Two layouts are recognised (``shared/spec/interfaces.md``): the synthetic one,
+Two layouts are recognised: the synthetic dataset's (:mod:`goatlab.synth.dataset`),
 ``ROOT/<goat>/<frame>/scan.ply`` with ``scan.landmarks.json`` beside it, and a plain folder of scan
 files, each with its landmarks as ``<scan stem>.landmarks.json`` beside it.
 """

@@ -23,7 +23,7 @@ from goatlab.model import DEFAULT_MODEL_PATH, ModelData, load_model
 from goatlab.model.skeleton import LANDMARK_NAMES
 from goatlab.render import VIEWS, Overlay, render
 
-# The regions of shared/spec/anatomy.md's landmark table (skeleton.py lists the names in this order).
+# The 32 landmarks grouped by body region (skeleton.py lists the names in this order).
 _REGIONS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("head", ("nose", "eye_l", "eye_r", "ear_base_l", "ear_base_r", "poll")),
     ("neck", ("throat",)),

@@ -1,16 +1,16 @@
 """Pinhole depth cameras: intrinsics, extrinsics, projection, and the ``cameras.json`` rig file.
 
-Camera frames follow OpenCV (``shared/spec/anatomy.md``): x right, y down, z forward, metres. A pixel
+Camera frames follow OpenCV: x right, y down, z forward, metres. A pixel
 ``(u, v)`` (column, row) has its centre at integer coordinates, so the ray through pixel ``(u, v)`` is
 ``((u - cx) / fx, (v - cy) / fy, 1)``.
 
 Lens distortion is ignored: the Azure Kinect's NFOV depth lens has a sizeable radial distortion
-(k1 0.55, k4 0.89 in a rational model, ``shared/spec/sensor_stats.md``), but a synthetic camera can be
-an ideal pinhole, and a real frame is undistorted (or its points unprojected by the SDK) before it
+(k1 0.55, k4 0.89 in a rational model, measured on a real Azure Kinect DK capture), but a synthetic camera
+can be an ideal pinhole, and a real frame is undistorted (or its points unprojected by the SDK) before it
 reaches goatlab. The intrinsics keep the measured focal lengths and principal point, so image sizes,
 fields of view and the hexagonal FOV mask stay those of the real sensor.
 
-Files (``shared/spec/interfaces.md``)::
+Files (``intrinsics.json`` in each RGBD frame folder, ``cameras.json`` in each synthetic dataset frame)::
 
     intrinsics.json  {"format": "goatlab.intrinsics/1", "width", "height", "fx", "fy", "cx", "cy"}
     cameras.json     {"format": "goatlab.cameras/1",
@@ -152,7 +152,7 @@ class Intrinsics:
 
 
 def azure_nfov_unbinned() -> Intrinsics:
-    """The Azure Kinect DK depth camera, NFOV unbinned mode (640 x 576), as measured in sensor_stats.md.
+    """The Azure Kinect DK depth camera, NFOV unbinned mode (640 x 576), as measured on a real one.
 
     The measured distortion (k1-k6, p1, p2) is dropped: see the module docstring.
     """

@@ -1,6 +1,6 @@
 """The paper's capture rig as a scene: a fenced walking corridor in a barn, and eight depth cameras.
 
-World frame as in ``shared/spec/anatomy.md``: metres, +Z up, the corridor runs along +X (the goat walks
+World frame, as the model's canonical frame: metres, +Z up, the corridor runs along +X (the goat walks
 toward +X, head first), the floor is z = 0. The goat stands near the origin; every camera looks at
 :data:`GOAT_CENTRE`.
 

@@ -1,4 +1,4 @@
-"""Statistics of depth images, measured as in ``shared/spec/sensor_stats.md`` (its "Methods").
+"""Statistics of depth images, by the methods that measured the real Azure Kinect DK figures the sensor model fits.
 
 The same numbers can be taken from real frames and from :func:`goatlab.capture.sensor.simulate_depth`,
 so the simulator is validated against the real sensor with one yardstick:

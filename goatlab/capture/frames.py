@@ -1,4 +1,4 @@
-"""RGBD frame folders (``shared/spec/interfaces.md``): read and write.
+"""RGBD frame folders: read and write.
 
 A frame folder holds::
 

@@ -3,7 +3,7 @@
 A view is a tuple ``(depth_mm, color, intrinsics, camera_to_world)``:
 
 - ``depth_mm``: (H, W) uint16 depth in millimetres along the camera's z axis, 0 = no reading
-  (the RGBD frame format of ``shared/spec/interfaces.md``);
+  (an RGBD frame folder's ``depth.png``, :mod:`goatlab.capture.frames`);
 - ``color``: (H, W, 3) uint8 RGB registered to the depth image, or ``None``;
 - ``intrinsics``: ``(fx, fy, cx, cy, width, height)`` in pixels, or any object with those attributes;
   pixel ``(u, v)`` (column, row, integers at pixel centres) sees the ray ``((u - cx) / fx, (v - cy) / fy, 1)``;

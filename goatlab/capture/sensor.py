@@ -1,7 +1,7 @@
 """An Azure-Kinect-like depth sensor: turns a clean render into the depth image the camera would give.
 
-The model and its numbers are the "Recommended simulator parameters (Azure-like)" of
-``shared/spec/sensor_stats.md``, fitted there to real Azure Kinect DK captures (NFOV unbinned):
+The model and its numbers were fitted to real Azure Kinect DK captures (NFOV unbinned), as measured by the
+statistics of :mod:`goatlab.capture.depth_stats` ("the stats" below):
 
 - **noise** along the ray, sigma = 0.46 mm z^1.15 / sqrt(cos theta) (z in metres): white Gaussian
   noise blurred by a 0.65 px Gaussian, rescaled to k sigma with k = 1.1 (a 7x7 plane fit absorbs part
@@ -15,13 +15,13 @@ The model and its numbers are the "Recommended simulator parameters (Azure-like)
   stats' edge detector): an invalid band on the far side, 0/1/2/3-10 px wide with p 0.35/0.36/0.14/0.15
   (3-6 px when the near surface is closer than 0.5 m). The far side because the lost pixels at real
   silhouettes lie outside the near object (Kinect v2 outlines: 87% invalid 1 px outside, 5% 1 px inside);
-  the Azure edge table gives gap widths only.
+  the Azure edge measurements give gap widths only.
 - **flying pixels**: p 0.17 per edge crossing (per neighbour pair across a jump, in rows and columns),
   1 px (85%) or 2 px (15%) beyond the near surface, depth uniform between near + 2 cm and far - 2 cm.
   A flying pixel is a gap pixel (the stats count gaps as invalid-or-flying pixels), so it replaces a
   band pixel and only crossings with a band get one (p 0.17 / 0.65 each): the measured gap widths and
   flying rate then both come out as in the stats. One beyond a 1 px band widens the gap to 2 px.
-- **coat holes** (no Azure figure for animals; the Kinect v2 table, scaled): 1e-3 seeds per goat pixel,
+- **coat holes** (no Azure figure for animals; Kinect v2 cow and pig figures, scaled): 1e-3 seeds per goat pixel,
   blobs of 1 / 2-4 / 5-20 px with p 0.6 / 0.2 / 0.2. The Kinect v2 21-100 px class and its x10 above
   75 degrees are dropped: large and grazing losses come from the amplitude dropout here, and the Azure's
   stronger signal (walls 0.1-0.5% invalid against Kinect v2's several %) makes big holes rarer.

@@ -6,7 +6,7 @@ views, an Azure Kinect recording, or (through a plugin) a live camera.
 - a **frame folder** (``intrinsics.json``, ``depth.png``, ...; :mod:`goatlab.capture.frames`): one frame,
   named after the folder;
 - a **synthetic dataset frame** (a folder with ``views/<camera>/`` frame folders,
-  ``shared/spec/interfaces.md``): one frame per camera, named after it, sorted;
+  as :mod:`goatlab.synth.dataset` writes them): one frame per camera, named after it, sorted;
 - a **folder of frame folders**: its sub-folders that are frame folders, sorted by name;
 - an **Azure Kinect recording** (``.mkv``, :mod:`goatlab.capture.recording`): its captures, named
   by index (``00000``, ``00001``, ...), with timestamps.

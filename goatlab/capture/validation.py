@@ -1,9 +1,9 @@
 """Test scenes and the real sensor's figures, for validating the sensor model (tests and benchmarks).
 
-The reference numbers are those of ``shared/spec/sensor_stats.md`` (Azure Kinect DK, NFOV unbinned).
-Its noise table bins wall patches by range only; the incidence beside each figure is the median of the
+The reference numbers were measured on a real Azure Kinect DK capture (NFOV unbinned, the pyk4a test
+recording). The noise figures bin wall patches by range only; the incidence beside each figure is the median of the
 recording's patches in that bin, measured on the same recording (the pyk4a test capture) with
-:func:`goatlab.capture.depth_stats.patch_noise`, which reproduces the table's figures there: the walls
+:func:`goatlab.capture.depth_stats.patch_noise`, which reproduces those figures there: the walls
 nearer than 1.4 m were seen at 63-72 degrees, the 1.4-1.6 m one frontally. A simulated plane is
 compared with a figure at the incidence the figure was measured at.
 """

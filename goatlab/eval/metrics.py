@@ -1,4 +1,4 @@
-"""Evaluation metrics of ``shared/spec/interfaces.md``: surface distances and measurement errors.
+"""Evaluation metrics: surface distances (scan-to-mesh, mesh-to-scan, chamfer) and measurement errors (MAE, MAPE).
 
 Geometry arrives in metres; every metric a person reads comes back in millimetres
 (:func:`nearest_distances`, the building block, keeps the input's unit).
@@ -69,8 +69,8 @@ def scan_to_mesh(scan_points: Surface, mesh: Surface) -> float:
 def mesh_to_scan(mesh_vertices: Surface, scan_points: Surface) -> float:
     """Mean distance from each mesh vertex to the nearest scan point, mm.
 
-    For a single-view scan pass the visible vertices alone (``shared/spec/interfaces.md``). A mesh as
-    ``scan_points`` (a ground-truth surface in place of the scan) is measured to its triangles.
+    For a single-view scan pass the visible vertices alone (the hidden ones have no scan points to reach).
+    A mesh as ``scan_points`` (a ground-truth surface in place of the scan) is measured to its triangles.
 
     Args:
         mesh_vertices: (N, 3) fitted-mesh vertices, metres (a mesh gives its vertices).

@@ -1,4 +1,4 @@
-"""The fit folder (``shared/spec/interfaces.md``): what ``register`` and ``fit-rgbd`` write.
+"""The fit folder: what ``register`` and ``fit-rgbd`` write.
 
 A fit folder holds::
 
@@ -57,7 +57,7 @@ class FitResult:
     transl: np.ndarray  # (3,) metres
     scale: float
     source: FitSource
-    metrics: dict[str, float] = dataclasses.field(default_factory=dict)  # millimetres (see interfaces.md)
+    metrics: dict[str, float] = dataclasses.field(default_factory=dict)  # scan_to_mesh, mesh_to_scan, chamfer (mm), ...
     timings_s: dict[str, float] = dataclasses.field(default_factory=dict)  # seconds per stage
     measurements: Measurements | None = None  # of rest.ply, millimetres
     quality: dict[str, Any] = dataclasses.field(default_factory=dict)  # flags and figures of merit

@@ -4,7 +4,7 @@ A keypoint is a named landmark (the 32 names of :data:`goatlab.model.skeleton.LA
 others) at a pixel of the frame's image, with a confidence in [0, 1] (0 = not found). Pixels follow
 the frame's convention: ``(u, v)`` = (column, row), pixel centres at integer coordinates.
 
-File (``shared/spec/interfaces.md``)::
+File (optional, in the frame folder)::
 
     keypoints.json  {"format": "goatlab.keypoints2d/1",
                      "keypoints": [{"name": "nose", "uv": [u, v], "confidence": 0.93}, ...]}

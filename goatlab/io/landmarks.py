@@ -4,7 +4,7 @@ A landmark on a scan is *placed* (a surface point), *unsure* (placed, but the an
 down-weight it) or *occluded* (hidden, not placed: no position; fits leave it out). Names are the 32 of
 ``goatlab.model.skeleton.LANDMARK_NAMES``; readers refuse others unless ``allow_extra=True``.
 
-JSON (``shared/spec/interfaces.md``)::
+JSON (``<scan stem>.landmarks.json``)::
 
     {"format": "goatlab.landmarks/1", "units": "m", "scan": "<file name>",
      "landmarks": [{"name": "nose", "status": "placed", "position": [x, y, z]}, ...]}

@@ -1,6 +1,6 @@
 """Scans and meshes: loading with unit detection, checks, and atomic saving.
 
-Everything returned is in metres (the model frame's unit, see ``shared/spec/anatomy.md``). A scan may
+Everything returned is in metres (the model frame's unit). A scan may
 arrive in metres or millimetres: an explicit ``units`` wins, otherwise the unit is guessed from the
 bounding box (an adult doe is about 1.0-1.3 m nose to tail and 0.7-0.8 m tall, so a diagonal of
 about 1.5-2 in metres, 1500-2000 in millimetres). An explicit unit that disagrees with the guess is

@@ -1,4 +1,7 @@
-"""The six body measurements of a goat mesh in the standing rest pose (``shared/spec/anatomy.md``).
+"""The six body measurements of a goat mesh in the standing rest pose.
+
+The standard livestock conformation measures (the paper's BL, BH, HH, CW, HW, CG), as a technician takes
+them with measuring stick and tape on a goat standing square on level ground.
 
 Input: metres, canonical frame (+Z up, +X toward the head, +Y to the goat's left). Output: millimetres.
 The ground is the lowest surface point's z unless a ground height is given (a single-view fit should

@@ -1,4 +1,4 @@
-"""Write a synthetic capture dataset (the layout of ``shared/spec/interfaces.md``).
+"""Write a synthetic capture dataset (what ``goatlab synth`` writes).
 
 ``OUT/<goat_id>/<frame_id>/``: ``views/<camera>/`` RGBD frames, ``cameras.json``, ``scan.ply`` (TSDF
 fusion of the noisy, masked views, radius-filtered), ``scan.landmarks.json`` (ground-truth landmarks

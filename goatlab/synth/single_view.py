@@ -98,7 +98,7 @@ def single_view_cases(
 
 
 def write_case(folder: str | os.PathLike, case: SingleViewCase, model: ModelData, meshes: bool = True) -> Path:
-    """A frame folder (interfaces.md) with ``gt/``: ``measurements.json``, ``info.json`` and, with
+    """An RGBD frame folder (:mod:`goatlab.capture.frames`) with ``gt/``: ``measurements.json``, ``info.json`` and, with
     ``meshes``, ``mesh.ply`` (camera frame) and ``rest.ply``. No ``mask.png``: fitting finds the goat."""
     out = Path(folder)
     write_frame(out, case.frame.depth, case.frame.color, case.frame.intrinsics)

@@ -1,7 +1,8 @@
 """The Saanen doe's body plan: joint positions, surface primitives and landmark probes for an anatomy.
 
 All numbers are metres for the template's mean doe (withers 0.715 m, rump 0.740 m, oblique body
-length 0.779 m, chest 0.214 m wide and ~0.38 m deep; shared/spec/anatomy.md, goat_proportions.md),
+length 0.779 m, chest 0.214 m wide: the paper's 6-18-month female Saanen means; chest ~0.38 m deep, the
+depth of an ellipse with the paper's 0.945 m girth and that width),
 in the model frame (+Z up, +X toward the head, +Y to the goat's left, ground z = 0). The left side
 is described and mirrored. :class:`~goatlab.template.anatomy.GoatAnatomy` factors bend it: the same
 primitives always come out in the same order, which the shape space relies on.

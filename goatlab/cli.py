@@ -180,27 +180,18 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
     import torch
 
     from goatlab.capture.sources import open_source
-    from goatlab.fit.keypoints2d import read_keypoints
+    from goatlab.fit.keypoints2d import keypoint_finder
     from goatlab.fit.rgbd import FrameFitter
     from goatlab.fit.sequence import fit_source
     from goatlab.model import GoatModel
-    from goatlab.plugins_registry import load_plugin
 
     torch.set_num_threads(1)
-    detector = None
     if args.keypoints and args.detector:
         raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
     check_output_folder(args.out)
-    own = Path(args.source) / "keypoints.json"  # a frame folder's optional 2D keypoints
-    if args.keypoints or (own.is_file() and not args.detector):
-        fixed = read_keypoints(args.keypoints or own)
-        detector = lambda frame: fixed  # noqa: E731
-    elif args.detector:
-        name, _, model_file = args.detector.partition(":")
-        det = load_plugin("keypoints", name, **({"model_path": model_file} if model_file else {}))
-        detector = lambda frame: det(frame.color)  # noqa: E731
+    detector = keypoint_finder(args.keypoints, args.detector, args.source)
     fitter = FrameFitter(GoatModel.load(args.model))
-    with open_source(args.source) as source:
+    with open_source(args.source, fitter.model.data) as source:
         frames = ((f.name, f.frame) for f in source)
         if args.max_frames:
             frames = itertools.islice(frames, args.max_frames)
@@ -421,7 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_register)
 
     p = sub.add_parser("fit-rgbd", help="fit the model to one RGBD frame, a folder of frames or a .mkv recording; measure")
-    p.add_argument("source", help="a frame folder, a folder of frame folders, a synthetic frame (views/), or a .mkv")
+    p.add_argument("source", help="a frame folder, a folder of frame folders, a synthetic frame (views/), a .mkv, "
+                   "kinect[:DEVICE] (a live Azure Kinect; needs pyk4a) or synthetic (a rendered walk)")
     p.add_argument("--out", required=True, help="the fit folder to write")
     p.add_argument("--keypoints", help="2D keypoints (keypoints.json) of a single frame")
     p.add_argument("--detector", help="a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx)")

@@ -50,8 +50,9 @@ def test_apps_refuse_bad_arguments_in_one_line(capsys) -> None:
 
 
 def test_live_sources(model_data) -> None:
-    from goatlab.capture.sources import FolderSource
-    from goatlab.ui.live import SAMPLE_SEQUENCE, SyntheticWalk, source_opener
+    from goatlab.capture.sources import FolderSource, camera_device
+    from goatlab.synth.single_view import SyntheticWalk
+    from goatlab.ui.live import SAMPLE_SEQUENCE, source_opener
 
     opener = source_opener("synthetic", model_data, 5, 0)
     walk = opener()
@@ -59,6 +60,7 @@ def test_live_sources(model_data) -> None:
     if SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir():  # a checkout ships the sample walk: the default
         sample = source_opener(None, model_data, 5, 0)()
         assert isinstance(sample, FolderSource) and len(sample) == 12 and sample.names[0] == "frame_000"
+    assert camera_device("kinect") == 0 and camera_device("kinect:2") == 2 and camera_device("synthetic") is None
 
 
 @pytest.mark.skipif(importlib.util.find_spec("pyk4a") is not None, reason="pyk4a is installed: no message to check")
@@ -103,7 +105,8 @@ class GatedFitter(FrameFitter):
 
 @needs_browser
 def test_live_fits_a_sequence_and_shows_its_measurements(browser, model_data) -> None:  # noqa: F811
-    from goatlab.ui.live import LiveApp, SyntheticWalk
+    from goatlab.synth.single_view import SyntheticWalk
+    from goatlab.ui.live import LiveApp
 
     walk = SyntheticWalk(model_data, frames=3, seed=0)
     fitter = GatedFitter(GoatModel(model_data))

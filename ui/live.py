@@ -39,21 +39,17 @@ import viser
 import viser.transforms as vtf
 
 from goatlab.capture.frames import RGBDFrame
-from goatlab.capture.sources import FrameSource, NamedFrame, open_source
+from goatlab.capture.sources import SYNTHETIC, FrameSource, camera_device, open_source
+from goatlab.fit.keypoints2d import Keypoints2D, keypoint_finder
 from goatlab.fit.rgbd import FrameFitter, RGBDFit
 from goatlab.fit.sequence import FrameOutcome, aggregate_measurements, fit_frames
-from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.measure.overlay import measurement_segments
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData
-from goatlab.plugins_registry import load_plugin
 from goatlab.samples import sample_data_dir
-from goatlab.synth.herd import sample_herd
-from goatlab.synth.single_view import single_view_cases
 from goatlab.ui.common import guarded, look_at_box, notify, serve_forever, start_server
 from goatlab.ui.overlays import draw_measurements, measurement_table, padded_box, remove_measurements
 
-KINECT, SYNTHETIC = "kinect", "synthetic"
 # The 12-frame sample walk (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none.
 SAMPLE_SEQUENCE: Path | None = None if sample_data_dir() is None else sample_data_dir() / "sequence"
 POINT_STRIDE = 3  # every third pixel of every third row: about 40,000 points of a 640x576 frame
@@ -68,74 +64,29 @@ RATE_WINDOW = 10  # fits whose times give the rate shown
 _UPRIGHT = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
-class SyntheticWalk:
-    """The default source: one synthetic doe walking past a side camera
-    (:func:`goatlab.synth.single_view.single_view_cases`), each frame rendered when first asked
-    for and kept, so a restart replays the same frames at once.
-
-    Args:
-        model: the model the doe is drawn from.
-        frames: frames of the walk (one stride cycle over all of them).
-        seed: the doe, the camera and the sensor noise.
-    """
-
-    def __init__(self, model: ModelData, frames: int, seed: int = 0) -> None:
-        self.description = f"synthetic doe walking past a side camera ({frames} frames, seed {seed})"
-        rng = np.random.default_rng(seed)
-        self._cases = single_view_cases(model, sample_herd(1, rng, model), ["walking"], frames, rng, views=["side"])
-        self._frames: list[RGBDFrame] = []
-        self._count = frames
-        self._lock = threading.Lock()
-
-    def __len__(self) -> int:
-        return self._count
-
-    def __iter__(self) -> Iterator[NamedFrame]:
-        for i in range(self._count):
-            with self._lock:
-                if i == len(self._frames):
-                    self._frames.append(next(self._cases).frame)
-                frame = self._frames[i]
-            yield NamedFrame(f"{i:03d}", frame)
-
-    def close(self) -> None:
-        """Nothing to release (the frames are kept for the next pass)."""
-
-    def __enter__(self) -> SyntheticWalk:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
 def source_opener(source: str | None, model: ModelData, frames: int, seed: int) -> Callable[[], FrameSource]:
-    """A function opening the source named on the command line (again at each restart).
+    """A function opening the source named on the command line (again at each restart), through
+    :func:`goatlab.capture.sources.open_source`.
 
     Args:
-        source: ``synthetic`` for a :class:`SyntheticWalk`; ``kinect`` or ``kinect:DEVICE`` for a
-            live Azure Kinect; else a path for :func:`open_source` (a folder named ``kinect`` or
-            ``synthetic``: ``./kinect``). None: the shipped :data:`SAMPLE_SEQUENCE` (a checkout's),
-            else ``synthetic``.
+        source: what :func:`open_source` opens (a path, ``kinect``, ``kinect:DEVICE``, ``synthetic``).
+            None: the sample walk :data:`SAMPLE_SEQUENCE` of a clone, else ``synthetic``.
         model: the model of the synthetic doe.
         frames, seed: the synthetic walk's.
 
     Raises:
-        GoatlabInputError: a path that :func:`open_source` refuses (checked here, so that the
-            command ends with one line instead of starting the server).
+        GoatlabInputError: a source that :func:`open_source` refuses (a path or a Kinect name is
+            checked here, so that the command ends with one line instead of starting the server).
     """
     if source is None:
         has_sample = SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir()
         source = str(SAMPLE_SEQUENCE) if has_sample else SYNTHETIC
-    if source == SYNTHETIC:
-        walk = SyntheticWalk(model, frames, seed)
+    if source == SYNTHETIC:  # rendered once, replayed at each restart
+        walk = open_source(SYNTHETIC, model, frames, seed)
         return lambda: walk
-    name, _, device = source.partition(":")
-    if name == KINECT:
-        if device and not device.isdigit():
-            raise GoatlabInputError(f"{source}: a Kinect is named kinect or kinect:DEVICE (a number)")
-        return lambda: load_plugin("source", "azure_kinect", device_id=int(device or 0))
-    open_source(source).close()
-    return lambda: open_source(source)
+    if camera_device(source) is None:
+        open_source(source).close()
+    return lambda: open_source(source, model, frames, seed)
 
 
 def frame_points(frame: RGBDFrame, stride: int = POINT_STRIDE) -> tuple[np.ndarray, np.ndarray]:
@@ -212,8 +163,9 @@ class LiveApp:
     """
 
     def __init__(self, server: viser.ViserServer, open_frames: Callable[[], FrameSource], fitter: FrameFitter,
-                 window: int = 100, playing: bool = True) -> None:  # fmt: skip
-        self.server, self.open_frames, self.fitter = server, open_frames, fitter
+                 window: int = 100, playing: bool = True,
+                 keypoints: Callable[[RGBDFrame], Keypoints2D] | None = None) -> None:  # fmt: skip
+        self.server, self.open_frames, self.fitter, self.keypoints = server, open_frames, fitter, keypoints
         self.player = Player(playing)
         self.fits: collections.deque[RGBDFit] = collections.deque(maxlen=window)
         self.outcomes = 0
@@ -319,7 +271,7 @@ class LiveApp:
     def _play_source(self) -> None:
         with self.open_frames() as source:
             self.gui.source.content = f"**Source:** {source.description}"
-            for outcome in fit_frames(self._frames(source), self.fitter):
+            for outcome in fit_frames(self._frames(source), self.fitter, self.keypoints):
                 self.outcomes += 1
                 self.last = outcome
                 self._show_outcome(outcome)
@@ -421,6 +373,8 @@ def main(
     seed: int = 0,
     window: int = 100,
     paused: bool = False,
+    keypoints: Path | None = None,
+    detector: str | None = None,
 ) -> None:
     """Fit and measure RGBD frames live in the browser.
 
@@ -435,12 +389,16 @@ def main(
         seed: the "synthetic" doe and camera.
         window: the running median covers this many last good fits.
         paused: start paused (Play or Step to begin).
+        keypoints: 2D keypoints (keypoints.json) of a single frame; default: a frame folder's own.
+        detector: a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx), run on every frame.
     """
     goat = GoatModel.load(model)  # a bad model file or source is refused here, not in the browser
     opener = source_opener(source, goat.data, frames, seed)
+    frame_folder = None if source is None or camera_device(source) is not None else source
+    finder = keypoint_finder(keypoints, detector, frame_folder)
     torch.set_num_threads(1)  # one fit at a time; the other core draws and serves
     server = start_server(host, port, "goatlab live")
-    app = LiveApp(server, opener, FrameFitter(goat), window, playing=not paused)
+    app = LiveApp(server, opener, FrameFitter(goat), window, playing=not paused, keypoints=finder)
     try:
         serve_forever(server)
     finally:

@@ -14,6 +14,7 @@ views, an Azure Kinect recording, or (through a plugin) a live camera.
 Every source is a :class:`FrameSource`: iterating gives :class:`NamedFrame` objects, ``close()``
 releases it, and ``with`` closes it. The sources here also have ``len()`` and :meth:`frame`; a
 live camera (the ``goatlab.plugins`` source plugins) has neither, its frames never end.
+:func:`open_source` also opens a live Azure Kinect and the synthetic walk by name.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from typing import Protocol, runtime_checkable
 from goatlab.capture.frames import INTRINSICS_FILE, RGBDFrame, read_frame
 from goatlab.capture.recording import RecordedFrame, Recording, open_recording
 from goatlab.io.errors import GoatlabInputError
+from goatlab.model.model_file import ModelData
+from goatlab.plugins_registry import load_plugin
 
 VIEWS_FOLDER = "views"
 RECORDING_SUFFIX = ".mkv"
@@ -140,14 +143,52 @@ class RecordingSource:
         self.close()
 
 
-def open_source(path: str | os.PathLike) -> FolderSource | RecordingSource:
-    """Open frames from a path (the kinds: the module docstring).
+KINECT, SYNTHETIC = "kinect", "synthetic"
+
+
+def camera_device(spec: str | os.PathLike) -> int | None:
+    """The Azure Kinect device a source names (``kinect`` is 0, ``kinect:N`` is N); None for a path
+    or ``synthetic``.
 
     Raises:
-        GoatlabInputError: the path is missing, a file that is not a ``.mkv`` recording, a folder
-            holding no frame folders, or a bad recording. Bad frame folders are refused when read.
+        GoatlabInputError: ``kinect:`` followed by something that is not a device number.
     """
-    p = Path(path)
+    name, _, device = str(spec).partition(":")
+    if name != KINECT or Path(spec).exists():  # a folder named kinect is a folder: ./kinect
+        return None
+    if device and not device.isdigit():
+        raise GoatlabInputError(f"{spec}: a Kinect is named kinect or kinect:DEVICE (a number)")
+    return int(device or 0)
+
+
+def open_source(
+    spec: str | os.PathLike, model: ModelData | None = None, frames: int = 12, seed: int = 0
+) -> FrameSource:
+    """Open frames: every command and app opens its source here.
+
+    Args:
+        spec: a path (a frame folder, a synthetic frame, a folder of frame folders, a ``.mkv``
+            recording: the module docstring), ``kinect`` / ``kinect:DEVICE`` for a live Azure
+            Kinect (the ``source.azure_kinect`` plugin, which needs pyk4a), or ``synthetic`` for a
+            doe walking past a side camera, rendered as it is read
+            (:class:`goatlab.synth.single_view.SyntheticWalk`).
+        model: the model the synthetic doe is drawn from (default: the shipped one).
+        frames, seed: the synthetic walk's length and doe.
+
+    Raises:
+        GoatlabInputError: a missing path, a file that is not a ``.mkv`` recording, a folder holding
+            no frame folders, a bad recording, a bad Kinect name, or a camera that cannot open. Bad
+            frame folders are refused when read.
+    """
+    if str(spec) == SYNTHETIC and not Path(spec).exists():
+        from goatlab.model import DEFAULT_MODEL_PATH, load_model
+        from goatlab.synth.single_view import SyntheticWalk  # synth renders with capture: import late
+
+        return SyntheticWalk(model if model is not None else load_model(DEFAULT_MODEL_PATH), frames, seed)
+    device = camera_device(spec)
+    if device is not None:
+        return load_plugin("source", "azure_kinect", device_id=device)
+    p = Path(spec)
     if p.is_file():
         if p.suffix.lower() != RECORDING_SUFFIX:
             raise GoatlabInputError(f"{p}: not a frame folder or an Azure Kinect {RECORDING_SUFFIX} recording")

@@ -20,15 +20,19 @@ import dataclasses
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format, read_json
+from goatlab.plugins_registry import load_plugin
+
+if TYPE_CHECKING:
+    from goatlab.capture.frames import RGBDFrame
 
 KEYPOINTS_FORMAT = "goatlab.keypoints2d/1"
 KEYPOINTS_FILE = "keypoints.json"
@@ -132,3 +136,35 @@ class KeypointDetector(Protocol):
     def __call__(self, rgb: np.ndarray) -> Keypoints2D:
         """Keypoints of ``rgb``: (H, W, 3) uint8 RGB; positions in its pixels."""
         ...
+
+
+def keypoint_finder(
+    keypoints: str | os.PathLike | None = None, detector: str | None = None, source: str | os.PathLike | None = None
+) -> Callable[[RGBDFrame], Keypoints2D] | None:
+    """How a fit gets each frame's 2D keypoints, as the CLI and the apps set it up.
+
+    Args:
+        keypoints: a ``keypoints.json`` of a single frame (the same keypoints for every frame).
+        detector: a keypoint detector plugin, ``NAME[:MODEL_FILE]`` (``onnx:goat.onnx``), run on each
+            frame's colour image.
+        source: the frame source; a frame folder's own ``keypoints.json`` is used when neither
+            ``keypoints`` nor ``detector`` is given.
+
+    Returns:
+        ``frame -> Keypoints2D``, or None (no keypoints: the fit uses depth alone).
+
+    Raises:
+        GoatlabInputError: both ``keypoints`` and ``detector``, a bad keypoints file, an unknown
+            plugin or a model file it cannot load.
+    """
+    if keypoints is not None and detector is not None:
+        raise GoatlabInputError("give keypoints (one frame's file) or a detector, not both")
+    own = Path(source) / KEYPOINTS_FILE if source is not None else None
+    if keypoints is not None or (detector is None and own is not None and own.is_file()):
+        fixed = read_keypoints(keypoints if keypoints is not None else own)
+        return lambda frame: fixed
+    if detector is None:
+        return None
+    name, _, model_file = detector.partition(":")
+    found = load_plugin("keypoints", name, **({"model_path": model_file} if model_file else {}))
+    return lambda frame: found(frame.color)

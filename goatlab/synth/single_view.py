@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -19,13 +20,14 @@ import trimesh
 from goatlab.capture.cameras import Camera
 from goatlab.capture.corridor import GOAT_CENTRE, corridor_scene
 from goatlab.capture.frames import RGBDFrame, write_frame
+from goatlab.capture.sources import NamedFrame
 from goatlab.capture.raycast import Raycaster
 from goatlab.capture.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
 from goatlab.model.model_file import ModelData
-from goatlab.synth.herd import SyntheticGoat, rest_mesh, template_correspondence
+from goatlab.synth.herd import SyntheticGoat, rest_mesh, sample_herd, template_correspondence
 from goatlab.synth.sequences import PosedFrame, pose_goat, sequence
 
 VIEWS = ("side", "oblique")
@@ -120,8 +122,6 @@ def write_sequence(
 ) -> list[Path]:  # fmt: skip
     """A folder of ``frames`` frame folders (``frame_000`` ...) of one synthetic goat's motion seen by
     one camera, ``cycle_frames`` frames per motion cycle (30: one gait cycle a second at 30 fps)."""
-    from goatlab.synth.herd import sample_herd
-
     rng = np.random.default_rng(seed)
     goat = sample_herd(1, rng, model)[0]
     rest = rest_mesh(goat, model, template_correspondence(model))
@@ -130,3 +130,43 @@ def write_sequence(
     root = Path(out)
     return [write_case(root / f"frame_{i:03d}", render_case(model, goat, rest, posed, category, view, cam, rng), model,
                        meshes) for i, posed in enumerate(motion)]  # fmt: skip
+
+
+class SyntheticWalk:
+    """A frame source (``goatlab.capture.sources.FrameSource``): one synthetic doe walking past a
+    side camera (:func:`single_view_cases`), each frame rendered when first asked for and kept, so a
+    second pass replays the same frames at once.
+
+    Args:
+        model: the model the doe is drawn from.
+        frames: frames of the walk (one stride cycle over all of them).
+        seed: the doe, the camera and the sensor noise.
+    """
+
+    def __init__(self, model: ModelData, frames: int, seed: int = 0) -> None:
+        self.description = f"synthetic doe walking past a side camera ({frames} frames, seed {seed})"
+        rng = np.random.default_rng(seed)
+        self._cases = single_view_cases(model, sample_herd(1, rng, model), ["walking"], frames, rng, views=["side"])
+        self._frames: list[RGBDFrame] = []
+        self._count = frames
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator[NamedFrame]:
+        for i in range(self._count):
+            with self._lock:
+                if i == len(self._frames):
+                    self._frames.append(next(self._cases).frame)
+                frame = self._frames[i]
+            yield NamedFrame(f"{i:03d}", frame)
+
+    def close(self) -> None:
+        """Nothing to release (the frames are kept for the next pass)."""
+
+    def __enter__(self) -> SyntheticWalk:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

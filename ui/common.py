@@ -94,13 +94,22 @@ def guarded(report: Callable[[str], None]) -> Callable[[Callable[..., Any]], Cal
     return decorate
 
 
-def heat_colors(values: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 colours of values in [0, 1]: bone grey at 0 through orange to deep red at 1."""
-    stops = np.array([[0.70, 0.68, 0.63], [0.99, 0.75, 0.30], [0.90, 0.25, 0.10], [0.55, 0.0, 0.10]])
+# Bone grey through orange to deep red: skinning weights on the rig.
+HEAT_STOPS = np.array([[0.70, 0.68, 0.63], [0.99, 0.75, 0.30], [0.90, 0.25, 0.10], [0.55, 0.0, 0.10]])
+
+
+def ramp_colors(values: np.ndarray, stops: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of ``values`` (N,) in [0, 1] (clipped), linear between the RGB ``stops``
+    (S, 3) in [0, 1], spaced evenly from 0 to 1."""
     x = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0) * (len(stops) - 1)
     i = np.minimum(x.astype(int), len(stops) - 2)
     f = (x - i)[:, None]
     return np.round(255 * ((1 - f) * stops[i] + f * stops[i + 1])).astype(np.uint8)
+
+
+def heat_colors(values: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of values in [0, 1]: bone grey at 0 through orange to deep red at 1."""
+    return ramp_colors(values, HEAT_STOPS)
 
 
 def colored_mesh_glb(

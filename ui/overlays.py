@@ -17,6 +17,7 @@ import viser
 
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.measure.overlay import MeasureSegments
+from goatlab.ui.common import ramp_colors
 
 SHORT_NAMES = {"body_length": "BL", "body_height": "BH", "hip_height": "HH", "chest_width": "CW",
                "hip_width": "HW", "chest_girth": "CG"}  # fmt: skip
@@ -91,10 +92,7 @@ def error_colors(values: np.ndarray, top: float) -> np.ndarray:
         values: (N,) float, distances (any unit, the same as ``top``); NaN shows as the top colour.
         top: the distance shown red (> 0).
     """
-    x = np.clip(np.nan_to_num(np.asarray(values, np.float64) / top, nan=1.0), 0.0, 1.0) * (len(_ERROR_STOPS) - 1)
-    i = np.minimum(x.astype(int), len(_ERROR_STOPS) - 2)
-    f = (x - i)[:, None]
-    return np.round(255 * ((1 - f) * _ERROR_STOPS[i] + f * _ERROR_STOPS[i + 1])).astype(np.uint8)
+    return ramp_colors(np.nan_to_num(np.asarray(values, np.float64) / top, nan=1.0), _ERROR_STOPS)
 
 
 def color_bar(width: int = 256, height: int = 18) -> np.ndarray:

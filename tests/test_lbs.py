@@ -201,3 +201,39 @@ def test_vertices2landmarks_barycentric() -> None:
     lmk = L.vertices2landmarks(verts, faces, torch.tensor([1, 0]), bary)
     torch.testing.assert_close(lmk[:, 0], verts[:, 1], atol=1e-12, rtol=0)
     torch.testing.assert_close(lmk[:, 1], verts[:, :3].mean(1), atol=1e-12, rtol=0)
+
+
+def test_surface_points_is_the_numpy_twin_of_vertices2landmarks() -> None:
+    rng = _rng(11)
+    verts = rng.normal(size=(6, 3))
+    faces = np.array([[0, 1, 2], [1, 2, 3], [3, 4, 5]])
+    which, bary = np.array([2, 0, 1, 2]), rng.dirichlet(np.ones(3), size=4)
+    torch_points = L.vertices2landmarks(torch.tensor(verts)[None], torch.tensor(faces), torch.tensor(which),
+                                        torch.tensor(bary))[0]  # fmt: skip
+    np.testing.assert_allclose(L.surface_points(verts, faces, which, bary), torch_points.numpy(), atol=1e-12, rtol=0)
+
+
+def test_lbs_with_the_folded_joint_regressor_on_a_vertex_subset() -> None:
+    """The regressor folded into the shape space gives the same joints, and a vertex subset of the
+    arrays (posedirs included) the same vertices as the whole mesh."""
+    model = _tiny_model(_rng(12), n=8, j=4, k=3)
+    rng = _rng(13)
+    betas = torch.tensor(rng.normal(size=(2, 3)))
+    pose = torch.tensor(rng.normal(scale=0.5, size=(2, 4, 3)))
+    whole = L.lbs(betas, pose, **model)
+    folded = L.fold_joint_regressor(model["j_regressor"], model["v_template"], model["shapedirs"])
+    ids = torch.tensor([1, 4, 6])
+    subset = {k: (v[ids] if k in ("v_template", "shapedirs", "weights", "posedirs") else v) for k, v in model.items()}
+    verts, joints, v_shaped, transforms = L.lbs(betas, pose, **{**subset, "j_regressor": folded})
+    torch.testing.assert_close(joints, whole[1], atol=1e-12, rtol=0)
+    torch.testing.assert_close(verts, whole[0][:, ids], atol=1e-12, rtol=0)
+    torch.testing.assert_close(v_shaped, whole[2][:, ids], atol=1e-12, rtol=0)
+    torch.testing.assert_close(transforms, whole[3], atol=1e-12, rtol=0)
+
+
+def test_skinned_normals_turn_with_a_rigid_part() -> None:
+    rot = torch.tensor(Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix())
+    transforms = L.transform_mat(rot, torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64))[None, None]  # (1, 1, 4, 4)
+    normals = torch.nn.functional.normalize(torch.tensor(_rng(14).normal(size=(5, 3))), dim=-1)
+    skinned = L.skin_normals(normals, torch.ones(5, 1, dtype=torch.float64), transforms)
+    torch.testing.assert_close(skinned[0], normals @ rot.T, atol=1e-12, rtol=0)

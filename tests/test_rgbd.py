@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -15,7 +14,8 @@ from goatlab.capture.cameras import azure_nfov_unbinned
 from goatlab.capture.frames import RGBDFrame
 from goatlab.eval import metrics as M
 from goatlab.fit.fit_dir import FitSource, read_fit_dir
-from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe, pixel_normals
+from goatlab.fit.quality import FRAME_BANDS, REGISTRATION_BANDS, grade
+from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe, observe_tracked, pixel_normals
 from goatlab.fit.sequence import aggregate_measurements, fit_frames
 from goatlab.fit.subset import SubsetGoat, spread_vertices
 from goatlab.io.errors import GoatlabInputError
@@ -23,7 +23,6 @@ from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model import GoatModel
 from goatlab.synth.herd import sample_herd
 from goatlab.synth.single_view import single_view_cases
-from goatlab.threads import torch_threads
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +39,8 @@ def cases(goat):
 
 
 @pytest.fixture(scope="module")
-def fitter(goat) -> Iterator[FrameFitter]:
-    with torch_threads(1):  # as fit-rgbd runs (restored after this module)
-        yield FrameFitter(goat)
+def fitter(goat) -> FrameFitter:
+    return FrameFitter(goat)
 
 
 def test_subset_model_matches_the_full_model(goat):
@@ -55,6 +53,28 @@ def test_subset_model_matches_the_full_model(goat):
     torch.testing.assert_close(part.vertices[0], full.vertices[0, ids], atol=1e-5, rtol=0)
     torch.testing.assert_close(part.landmarks, full.landmarks, atol=1e-5, rtol=0)
     torch.testing.assert_close(part.joints, full.joints, atol=1e-5, rtol=0)
+
+
+def test_subset_model_uses_the_pose_blend_shapes(goat):
+    """A model file with pose blend shapes: the subset is fitted with the model that is reported."""
+    data = goat.data
+    rng = np.random.default_rng(3)
+    posedirs = rng.normal(scale=0.01, size=(data.num_vertices, 3, 9 * (data.num_joints - 1)))
+    model = GoatModel(dataclasses.replace(data, posedirs=posedirs.astype(np.float32)), dtype=torch.float64)
+    assert model.posedirs is not None
+    sub = SubsetGoat(model, spread_vertices(model, 1500))
+    torch.manual_seed(1)
+    betas = torch.randn(1, model.num_betas, dtype=torch.float64) * 0.5
+    pose = torch.randn(1, model.num_joints, 3, dtype=torch.float64) * 0.2
+    transl, scale = torch.tensor([[0.1, -0.2, 1.5]], dtype=torch.float64), torch.tensor([[1.05]], dtype=torch.float64)
+    full, part = model(betas, pose, transl, scale), sub(betas, pose, transl, scale)
+    ids = torch.as_tensor(sub.vertex_ids)
+    torch.testing.assert_close(part.vertices[0], full.vertices[0, ids], atol=1e-12, rtol=0)
+    torch.testing.assert_close(part.landmarks, full.landmarks, atol=1e-12, rtol=0)
+    torch.testing.assert_close(part.joints, full.joints, atol=1e-12, rtol=0)
+    # The pose blend shapes move the surface here (by centimetres), so the check above has teeth.
+    plain = GoatModel(data, dtype=torch.float64)(betas, pose, transl, scale)
+    assert float((full.vertices - plain.vertices).abs().max()) > 0.01
 
 
 def test_pixel_normals_of_a_tilted_plane_face_the_camera():
@@ -99,12 +119,18 @@ def test_tracking_warm_starts_and_stays_on_the_goat(cases, fitter):
     agg = aggregate_measurements([o.fit for o in outcomes])
     assert agg.frames_used == 4
     assert abs(agg.values["body_length"] - cases[0].gt_measurements.body_length) < 40.0
+    # No hidden state: a tracking step is a function of the frame and the last fit alone (fitting
+    # another frame in between changes nothing).
+    fitter.fit(observe(cases[3].frame))
+    again = fitter.fit(observe_tracked(cases[2].frame, outcomes[1].fit), init=outcomes[1].fit)
+    np.testing.assert_array_equal(again.posed_vertices, outcomes[2].fit.posed_vertices)
 
 
 def _fake_fit(values: dict[str, float], flag: str = "good") -> RGBDFit:
     m = Measurements(**{k: values.get(k, 500.0) for k in MEASUREMENT_KEYS}, chest_girth_ellipse=0.0)
-    return RGBDFit(None, None, None, None, None, [], {}, {"flag": flag, "reasons": []}, {}, m,
-                   {k: 2.0 for k in MEASUREMENT_KEYS})  # fmt: skip
+    return RGBDFit(params=None, posed_vertices=None, rest_vertices=None, faces=None, stages=[], metrics={},
+                   quality={"flag": flag, "reasons": []}, timings_s={}, measurements=m,
+                   std={k: 2.0 for k in MEASUREMENT_KEYS}, ground=None, centroid=np.zeros(3))  # fmt: skip
 
 
 def test_aggregate_rejects_outliers_and_failed_fits():
@@ -117,6 +143,22 @@ def test_aggregate_rejects_outliers_and_failed_fits():
     assert agg.outliers["hip_width"] == 0
     with pytest.raises(GoatlabInputError, match="no measurement"):
         aggregate_measurements([_fake_fit({}, flag="failed")])
+
+
+def test_quality_bands():
+    reg = {"chamfer": 8.0, "landmark_rms": 12.0, "coverage_20mm": 0.95}
+    assert grade(reg, REGISTRATION_BANDS) == {"flag": "good", "reasons": []}
+    assert grade({**reg, "chamfer": 12.0}, REGISTRATION_BANDS) == {"flag": "poor", "reasons": ["chamfer 12.0 mm > 10"]}
+    assert grade({**reg, "chamfer": 25.0}, REGISTRATION_BANDS)["flag"] == "failed"
+    low = grade({**reg, "coverage_20mm": 0.6}, REGISTRATION_BANDS)
+    assert low == {"flag": "failed", "reasons": ["only 60% of the scan within 20 mm of the fit"]}
+    assert grade({**reg, "landmark_rms": 99.0}, REGISTRATION_BANDS)["flag"] == "poor"  # never fails alone
+    # A tracked frame's quick metrics have no IoU: judged on the chamfer alone.
+    assert grade({"chamfer": 14.0}, FRAME_BANDS)["flag"] == "good"
+    assert grade({"chamfer": 31.0}, FRAME_BANDS)["flag"] == "failed"
+    assert grade({"chamfer": 9.0, "silhouette_iou": 0.7}, FRAME_BANDS) == {
+        "flag": "poor", "reasons": ["silhouette IoU 0.70 < 0.75"]}
+    assert grade({"chamfer": 9.0, "silhouette_iou": 0.4}, FRAME_BANDS)["flag"] == "failed"
 
 
 def test_bad_frames_are_refused():

@@ -31,6 +31,7 @@ from goatlab.eval.metrics import nearest_distances
 from goatlab.fit.batch import ScanEntry, discover_scans
 from goatlab.fit.fit_dir import FitSource, find_fit_dirs
 from goatlab.fit.optimise import FitParams
+from goatlab.fit.quality import REGISTRATION_BANDS
 from goatlab.fit.register import GroundTruth, Registration, Scan, read_landmark_file, register_scan
 from goatlab.fit.shape_space import LearnedSpace, learn_shape_space, rest_shapes_from_fits
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
@@ -50,7 +51,7 @@ LANDMARK_COLOR = (220, 20, 110)
 SHAPE_COLOR = (200, 190, 172)
 SCAN_POINTS = 60_000  # scan points drawn at most
 POINT_SIZE = 0.004  # metres
-HEAT_TOP_MM = 20.0  # red from here (the registration's "poor" chamfer)
+HEAT_TOP_MM = REGISTRATION_BANDS["chamfer"].failed  # red from the chamfer at which a registration fails
 SD_LIMIT = 3.0
 VIEWS = ("Scan and fit", "Shape space")
 

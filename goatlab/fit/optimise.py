@@ -17,10 +17,8 @@ import torch
 from scipy.spatial.transform import Rotation
 from torch import Tensor
 
-from goatlab.fit.fit_dir import FitResult, FitSource
 from goatlab.fit.rigid import Similarity
 from goatlab.fit.stages import Stage
-from goatlab.measure.measurements import Measurements
 from goatlab.model.goat_model import GoatModel, GoatOutput
 
 UNIT = 0.01  # metres: every squared residual is divided by UNIT^2 (see goatlab.fit.stages)
@@ -76,19 +74,9 @@ class FitParams:
     def copy(self) -> FitParams:
         return FitParams(**{f.name: getattr(self, f.name).detach().clone() for f in dataclasses.fields(self)})
 
-    def fit_result(
-        self, source: FitSource, stages: list[StageLog], metrics: dict, timings_s: dict, measurements: Measurements,
-        quality: dict,
-    ) -> FitResult:  # fmt: skip
-        """The ``fit.json`` content of a fit with these parameters; the stage log goes under
-        ``quality["stages"]``."""
-        p = self.to_json()
-        log = [dataclasses.asdict(s) for s in stages]
-        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
-                         source, metrics, timings_s, measurements, {**quality, "stages": log})  # fmt: skip
-
     def to_json(self) -> dict:
-        """Parameters of ``fit.json``: betas, pose (J, 3), translation, scale."""
+        """Parameters of ``fit.json``: betas, pose (J, 3), translation, scale (see
+        :meth:`goatlab.fit.result.ModelFit.fit_result`)."""
         return {
             "betas": self.betas[0].tolist(),
             "pose": self.full_pose()[0].tolist(),

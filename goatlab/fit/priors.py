@@ -9,12 +9,18 @@ than anatomy allows, so a fit is only pushed back when it is clearly wrong).
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from goatlab.fit.optimise import UNIT
+from goatlab.fit.stages import Stage
 from goatlab.model.skeleton import JOINT_NAMES
+
+if TYPE_CHECKING:
+    from goatlab.model.model_file import ModelData
 
 # (x, y, z) half ranges or (low, high) per component, radians.
 _SPINE = ((-0.15, 0.15), (-0.25, 0.25), (-0.2, 0.2))
@@ -136,6 +142,12 @@ class CollisionModel:
             pairs += [(groups.index(x), groups.index(y)), (groups.index(y), groups.index(x))]
         return cls(np.array(a), np.array(b), np.array(r), np.array(g), vids, tuple(pairs))
 
+    @classmethod
+    def of_model(cls, data: ModelData) -> CollisionModel:
+        """The capsules of a model file's rest pose (its template, joints, weights and names)."""
+        names = tuple(str(n) for n in data.joint_names)
+        return cls.build(data.v_template, data.J_regressor @ data.v_template, data.weights, data.parents, names)
+
     def loss(self, vertices: Tensor, joints: Tensor) -> Tensor:
         """Mean squared penetration depth (m^2) of vertices (B, N, 3) into capsules (joints (B, J, 3))."""
         total = vertices.new_zeros(())
@@ -157,3 +169,38 @@ def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     ab = b - a
     t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+
+
+@dataclasses.dataclass
+class Priors:
+    """The prior terms both fitters share: joint limits, pose norm, shape prior and leg collisions."""
+
+    lower: Tensor  # (J, 3) joint limits, radians
+    upper: Tensor  # (J, 3)
+    collision: CollisionModel  # its vertex ids index the vertices that :meth:`terms` is given
+
+    @classmethod
+    def build(cls, joint_names: tuple[str, ...], collision: CollisionModel, dtype: torch.dtype) -> Priors:
+        lo, hi = joint_limits(joint_names)
+        return cls(torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype), collision)
+
+    def terms(self, stage: Stage, pose: Tensor, betas: Tensor, vertices: Tensor, joints: Tensor) -> dict[str, Tensor]:
+        """The unweighted prior terms (units of :mod:`goatlab.fit.stages`) whose weight in ``stage`` is
+        not zero, in a fixed order: collision, pose_limits, pose_l2, shape.
+
+        Args:
+            pose: (B, J, 3) axis-angle, the root first.
+            betas: (B, K) shape coefficients.
+            vertices: (B, N, 3) posed vertices, metres; joints (B, J, 3) posed joints.
+        """
+        w = stage.weight
+        terms: dict[str, Tensor] = {}
+        if w("collision"):
+            terms["collision"] = self.collision.loss(vertices, joints) / UNIT**2
+        if w("pose_limits"):
+            terms["pose_limits"] = joint_limit_loss(pose, self.lower, self.upper)
+        if w("pose_l2"):
+            terms["pose_l2"] = pose_l2(pose)
+        if w("shape"):
+            terms["shape"] = shape_prior(betas)
+        return terms

@@ -24,10 +24,12 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 from goatlab.eval import metrics as M
-from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
+from goatlab.fit.fit_dir import FitSource
 from goatlab.fit.losses import MeshRegulariser, Pairs, landmark_loss, nearest_pairs, pair_loss, vertex_normals
-from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, full_forward, run_stage
-from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
+from goatlab.fit.optimise import UNIT, Callback, FitParams, full_forward, run_stage
+from goatlab.fit.priors import CollisionModel, Priors
+from goatlab.fit.quality import REGISTRATION_BANDS, grade
+from goatlab.fit.result import ModelFit
 from goatlab.fit.rigid import Similarity, umeyama
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError
@@ -35,7 +37,6 @@ from goatlab.io.jsonfile import read_json
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, read_pp
 from goatlab.io.meshes import check_goat_sized, load_mesh, load_scan
 from goatlab.measure.goat import measure_model_mesh
-from goatlab.measure.measurements import Measurements
 from goatlab.model.goat_model import GoatModel
 from goatlab.threads import torch_threads
 
@@ -81,28 +82,12 @@ def _estimate_normals(points: np.ndarray) -> np.ndarray:
     return n
 
 
-@dataclasses.dataclass
-class Registration:
-    """The result of :func:`register_scan` (metres, the scan's frame for ``posed_vertices``)."""
+@dataclasses.dataclass(kw_only=True)
+class Registration(ModelFit):
+    """The result of :func:`register_scan` (metres, the scan's frame for ``posed_vertices``; quality
+    graded by :data:`goatlab.fit.quality.REGISTRATION_BANDS`; no ``std``)."""
 
-    params: FitParams
-    posed_vertices: np.ndarray  # (N, 3)
-    rest_vertices: np.ndarray  # (N, 3) canonical rest pose, scale applied
-    faces: np.ndarray  # (F, 3)
-    initial: Similarity
-    stages: list[StageLog]
-    metrics: dict[str, float]
-    quality: dict
-    timings_s: dict[str, float]
-    measurements: Measurements
-
-    def fit_result(self, source: FitSource) -> FitResult:
-        """The ``fit.json`` content (the stage log goes under ``quality["stages"]``)."""
-        return self.params.fit_result(source, self.stages, self.metrics, self.timings_s, self.measurements, self.quality)
-
-    def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
-        """Write the fit folder of interfaces.md (``fit.json`` last)."""
-        return write_fit_dir(out_dir, self.fit_result(source), self.posed_vertices, self.rest_vertices, self.faces)
+    initial: Similarity  # the landmarks' similarity (Umeyama) the fit started from
 
 
 def landmark_targets(landmarks: LandmarkSet, names: Sequence[str], source: str) -> tuple[np.ndarray, np.ndarray]:
@@ -143,12 +128,8 @@ class ScanTerms:
         self.log_scale0 = log_scale0
         self.rng = np.random.default_rng(seed)
         self.faces = model.faces
-        lo, hi = joint_limits(model.joint_names)
-        self.lower, self.upper = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
         data = model.data
-        self.collision = CollisionModel.build(
-            data.v_template, data.J_regressor @ data.v_template, data.weights, data.parents, model.joint_names
-        )
+        self.priors = Priors.build(model.joint_names, CollisionModel.of_model(data), dtype)
         self.regulariser = MeshRegulariser.build(data.f, data.num_vertices, dtype)
         stiff_names = [str(n) for n in data.part_names]
         self.part_labels = np.asarray(data.part_labels)
@@ -185,16 +166,9 @@ class ScanTerms:
                 self.refresh(verts, stage)
             terms["scan_to_model"] = pair_loss(verts, self.s2m, stage.sigma) / UNIT**2
             terms["model_to_scan"] = pair_loss(verts, self.m2s, stage.sigma) / UNIT**2
-        if w("scale"):
-            terms["scale"] = ((params.log_scale - self.log_scale0) ** 2).sum() / UNIT**2
-        if w("collision"):
-            terms["collision"] = self.collision.loss(out.vertices, out.joints) / UNIT**2
-        if w("pose_limits"):
-            terms["pose_limits"] = joint_limit_loss(params.full_pose(), self.lower, self.upper)
-        if w("pose_l2"):
-            terms["pose_l2"] = pose_l2(params.full_pose())
-        if w("shape"):
-            terms["shape"] = shape_prior(params.betas)
+        if w("scale_to_umeyama"):
+            terms["scale_to_umeyama"] = ((params.log_scale - self.log_scale0) ** 2).sum() / UNIT**2
+        terms.update(self.priors.terms(stage, params.full_pose(), params.betas, out.vertices, out.joints))
         if w("laplacian") or w("edge") or w("normal"):
             d = params.displacements[0]
             rest = out.v_shaped[0]
@@ -257,14 +231,15 @@ def register_scan(
     measurements = measure_model_mesh(model.data, rest)
     timings["metrics"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - t0
-    return Registration(params, posed, rest, np.asarray(model.data.f), sim, logs, metrics, quality(metrics), timings,
-                        measurements)  # fmt: skip
+    return Registration(params=params, posed_vertices=posed, rest_vertices=rest, faces=np.asarray(model.data.f),
+                        initial=sim, stages=logs, metrics=metrics, quality=grade(metrics, REGISTRATION_BANDS),
+                        timings_s=timings, measurements=measurements)  # fmt: skip
 
 
 def scan_metrics(
     scan: Scan, posed: np.ndarray, faces: np.ndarray, landmarks: np.ndarray, targets: np.ndarray, weights: np.ndarray
 ) -> dict[str, float]:
-    """Metrics of interfaces.md (mm), the landmark residual (mm) and the scan's coverage (fraction)."""
+    """scan_to_mesh, mesh_to_scan, chamfer (mm), the landmark residual (mm) and the scan's coverage (fraction)."""
     mesh = trimesh.Trimesh(posed, faces, process=False)
     d_scan = M.nearest_distances(scan.points, mesh)
     out = {
@@ -303,7 +278,9 @@ class GroundTruth:
             except (TypeError, KeyError, ValueError):
                 raise GoatlabInputError(f"{params}: no 'joints' list of (x, y, z) positions") from None
             if joints.ndim != 2 or joints.shape[1] != 3 or not np.isfinite(joints).all():
-                raise GoatlabInputError(f"{params}: 'joints' must be finite (x, y, z) positions, got shape {joints.shape}")
+                raise GoatlabInputError(
+                    f"{params}: 'joints' must be finite (x, y, z) positions, got shape {joints.shape}"
+                )
         return cls(load_mesh(g / "mesh.ply", units="m"), rest, joints)
 
     def metrics(self, posed: np.ndarray, rest: np.ndarray, joints: np.ndarray, faces: np.ndarray) -> dict[str, float]:
@@ -317,26 +294,6 @@ class GroundTruth:
         if self.joints is not None and self.joints.shape == joints.shape:
             out["gt_joint_error"] = float(np.linalg.norm(self.joints - joints, axis=1).mean() * 1000)
         return out
-
-
-# Quality bands (mm): a registration with larger residuals is not reported as a success.
-GOOD_CHAMFER_MM, POOR_CHAMFER_MM = 10.0, 20.0
-GOOD_LANDMARK_MM = 30.0
-GOOD_COVERAGE = 0.9
-
-
-def quality(metrics: dict[str, float]) -> dict:
-    """``{"flag": "good" | "poor" | "failed", "reasons": [...]}`` from the residuals."""
-    reasons = []
-    if metrics["chamfer"] > GOOD_CHAMFER_MM:
-        reasons.append(f"chamfer {metrics['chamfer']:.1f} mm > {GOOD_CHAMFER_MM:.0f}")
-    if metrics["landmark_rms"] > GOOD_LANDMARK_MM:
-        reasons.append(f"landmark RMS {metrics['landmark_rms']:.1f} mm > {GOOD_LANDMARK_MM:.0f}")
-    if metrics["coverage_20mm"] < GOOD_COVERAGE:
-        reasons.append(f"only {metrics['coverage_20mm']:.0%} of the scan within 20 mm of the fit")
-    bad = metrics["chamfer"] > POOR_CHAMFER_MM or metrics["coverage_20mm"] < 0.7
-    flag = "failed" if bad else ("poor" if reasons else "good")
-    return {"flag": flag, "reasons": reasons}
 
 
 def read_landmark_file(path: str | os.PathLike) -> LandmarkSet:

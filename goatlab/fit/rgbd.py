@@ -20,11 +20,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
-import os
 import time
 from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import cv2
@@ -40,17 +37,17 @@ from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.ground import GroundPlane, fit_ground_plane
 from goatlab.capture.segment import segment_goat
 from goatlab.eval import metrics as M
-from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss, vertex_normals
-from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog, run_stage
+from goatlab.fit.optimise import UNIT, Callback, FitParams, run_stage
+from goatlab.fit.priors import CollisionModel, Priors
+from goatlab.fit.quality import FRAME_BANDS, grade
+from goatlab.fit.result import ModelFit
 from goatlab.fit.rigid import Similarity
-from goatlab.fit.priors import CollisionModel, joint_limit_loss, joint_limits, pose_l2, shape_prior
 from goatlab.fit.stages import Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput, spread_vertices
-from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.goat import measure_model_mesh
-from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
+from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model.goat_model import GoatModel
 
 if TYPE_CHECKING:
@@ -203,16 +200,15 @@ class FrameTerms:
         self.outside = torch.as_tensor(obs.outside, dtype=dtype)[None, None]
         self.depth = np.nan_to_num(obs.depth, nan=0.0)
         self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
-        lo, hi = joint_limits(model.joint_names)
-        self.lower, self.upper = torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype)
-        self.collision = subset_collisions(goat)
+        self.priors = Priors.build(model.joint_names, subset_collisions(goat), dtype)
         self.soles = sole_vertices(goat)
         if obs.keypoints is not None:
             kp = obs.keypoints
             idx = {n: i for i, n in enumerate(kp.names)}
             self.kp_model = [model.landmark_names.index(n) for n in kp.names if n in model.landmark_names]
-            self.kp_uv = torch.as_tensor(np.array([kp.uv[idx[model.landmark_names[i]]] for i in self.kp_model]), dtype=dtype)
-            self.kp_conf = torch.as_tensor(np.array([kp.confidence[idx[model.landmark_names[i]]] for i in self.kp_model]), dtype=dtype)
+            rows = [idx[model.landmark_names[i]] for i in self.kp_model]
+            self.kp_uv = torch.as_tensor(np.array([kp.uv[r] for r in rows]), dtype=dtype)
+            self.kp_conf = torch.as_tensor(np.array([kp.confidence[r] for r in rows]), dtype=dtype)
         self.s2m: Pairs | None = None
         self.m2s: Pairs | None = None
         self.contour_pairs: tuple[np.ndarray, Tensor, Tensor] | None = None
@@ -288,27 +284,22 @@ class FrameTerms:
         if w("keypoints") and self.obs.keypoints is not None and len(self.kp_model):
             lm = out.landmarks[0][self.kp_model]
             r_m = (self.project(lm) - self.kp_uv).norm(dim=1) * lm[:, 2] / self.f.mean()
-            terms["keypoints"] = (self.kp_conf * geman_mcclure(r_m**2, 2 * stage.sigma)).sum() / self.kp_conf.sum().clamp_min(1e-6) / UNIT**2
+            robust = (self.kp_conf * geman_mcclure(r_m**2, 2 * stage.sigma)).sum()
+            terms["keypoints"] = robust / self.kp_conf.sum().clamp_min(1e-6) / UNIT**2
         if w("ground"):
             h = v @ self.n_up + float(self.obs.ground.offset)
             soles = torch.stack([h[ids].mean() for ids in self.soles])
             terms["ground"] = ((torch.relu(-h) ** 2).mean() + geman_mcclure(soles**2, 0.03).mean()) / UNIT**2
-        if w("collision"):
-            terms["collision"] = self.collision.loss(out.vertices, out.joints) / UNIT**2
-        if w("scale"):  # size belongs to the shape space; the scale only helps the first placement
-            terms["scale"] = (params.log_scale**2).sum() / UNIT**2
-        pose = params.full_pose()
-        terms["pose_limits"] = joint_limit_loss(pose, self.lower, self.upper)
-        terms["pose_l2"] = pose_l2(pose)
-        terms["shape"] = shape_prior(params.betas)
+        if w("scale_to_one"):  # size belongs to the shape space; the scale only helps the first placement
+            terms["scale_to_one"] = (params.log_scale**2).sum() / UNIT**2
+        terms.update(self.priors.terms(stage, params.full_pose(), params.betas, out.vertices, out.joints))
         return terms
 
 
 @functools.lru_cache(maxsize=4)
 def subset_collisions(goat: SubsetGoat) -> CollisionModel:
     """The model's collision capsules with their vertex groups restricted to the subset (cached)."""
-    d = goat.model.data
-    full = CollisionModel.build(d.v_template, d.J_regressor @ d.v_template, d.weights, d.parents, goat.model.joint_names)
+    full = CollisionModel.of_model(goat.model.data)
     local = {int(v): i for i, v in enumerate(goat.vertex_ids)}
     full.vertex_ids = [np.array([local[int(v)] for v in ids if int(v) in local], dtype=np.int64)
                        for ids in full.vertex_ids]  # fmt: skip
@@ -381,35 +372,18 @@ def initial_params(model: GoatModel, obs: Observation, heading_deg: float) -> Fi
     return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0))
 
 
-@dataclasses.dataclass
-class RGBDFit:
-    """A single-view fit (metres; ``posed_vertices`` in the camera frame)."""
+@dataclasses.dataclass(kw_only=True)
+class RGBDFit(ModelFit):
+    """A single-view fit (metres; ``posed_vertices`` in the camera frame; quality graded by
+    :data:`goatlab.fit.quality.FRAME_BANDS`; ``std`` the per-measure posterior standard deviation, mm,
+    NaN for quick fits). ``fit.json``'s quality carries the ground plane."""
 
-    params: FitParams
-    posed_vertices: np.ndarray  # (N, 3)
-    rest_vertices: np.ndarray  # (N, 3) canonical rest pose, scale applied
-    faces: np.ndarray  # (F, 3)
     ground: GroundPlane
-    stages: list[StageLog]
-    metrics: dict[str, float]
-    quality: dict
-    timings_s: dict[str, float]
-    measurements: Measurements
-    std: dict[str, float]  # per-measure posterior standard deviation, mm
+    centroid: np.ndarray  # (3,) mean of the frame's goat points, camera frame: a warm start from this
+    # fit shifts by how far the next frame's goat moved from here
 
-    def fit_result(self, source: FitSource) -> FitResult:
-        """The ``fit.json`` content; the measurements carry their ``std``, the quality the stage log
-        and the ground plane."""
-        ground = {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)}
-        return self.params.fit_result(source, self.stages, self.metrics, self.timings_s, self.measurements,
-                                      {**self.quality, "ground": ground})  # fmt: skip
-
-    def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
-        """Write the fit folder; ``measurements.json`` beside it holds the measures with their ``std``."""
-        out = write_fit_dir(out_dir, self.fit_result(source), self.posed_vertices, self.rest_vertices, self.faces)
-        data = {**self.measurements.to_json_dict(), "std": self.std}
-        atomic_write_text(out / "measurements.json", json.dumps(data, indent=1) + "\n")
-        return out
+    def extra_quality(self) -> dict:
+        return {"ground": {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)}}
 
 
 # Per-measure error of single-frame fits that the posterior above does not see (the unseen far side,
@@ -430,16 +404,21 @@ class FrameFitter:
         self.goat = SubsetGoat(model, spread_vertices(model, subset_vertices))
         self.forward = subset_forward(self.goat)
         self.stages, self.track = tuple(stages), track
-        self._dm: np.ndarray | None = None
-        self._last_centroid: np.ndarray | None = None  # of the last frame's goat points, for warm starts
+        self._dm: np.ndarray | None = None  # the measurement Jacobian (a cache: the same for every frame)
 
     def fit(
-        self, obs: Observation, init: FitParams | None = None, callback: Callback | None = None, quick: bool | None = None
-    ) -> RGBDFit:
+        self, obs: Observation, init: RGBDFit | FitParams | None = None, callback: Callback | None = None,
+        quick: bool | None = None,
+    ) -> RGBDFit:  # fmt: skip
         """Cold fit (``init`` None: eight headings tried) or a warm-started tracking step.
 
-        ``quick`` (default: for warm starts) takes the metrics from vertex KD-trees instead of exact
-        surface distances and skips the silhouette IoU and the posterior std: about 100 ms less.
+        Args:
+            obs: the frame.
+            init: the last frame's fit (its parameters, moved by how far the goat's points moved since
+                that frame: the fit's ``centroid``), or parameters to start from as they are.
+            callback: ``(stage, iteration, params)`` for a live view.
+            quick: (default: for warm starts) the metrics from vertex KD-trees instead of exact surface
+                distances, without the silhouette IoU and the posterior std: about 100 ms less.
         """
         quick = init is not None if quick is None else quick
         t0 = time.perf_counter()
@@ -460,13 +439,9 @@ class FrameFitter:
                 logs.append(run_stage(self.forward, params, stage, terms, callback))
                 timings[stage.name] = logs[-1].seconds
         else:
-            params = init.copy()
-            if self._last_centroid is not None:  # follow the goat's motion since the last frame
-                shift = obs.points.mean(axis=0) - self._last_centroid
-                params.transl += torch.as_tensor(shift, dtype=params.transl.dtype)
+            params = warm_start(init, obs)
             logs = [run_stage(self.forward, params, self.track, terms, callback)]
             timings[self.track.name] = logs[0].seconds
-        self._last_centroid = obs.points.mean(axis=0)
         t1 = time.perf_counter()
         with torch.no_grad():
             out = params.forward(self.model)
@@ -482,11 +457,12 @@ class FrameFitter:
             metrics = frame_metrics(obs, posed, self.model.data.f)
         timings["metrics"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
-        quality = frame_quality(metrics)
+        quality = grade(metrics, FRAME_BANDS)
         if init is not None and quality["flag"] == "failed":  # lost track: start again from scratch
             return self.fit(obs, None, callback, quick)
-        return RGBDFit(params, posed, rest_v, np.asarray(self.model.data.f), obs.ground, logs, metrics,
-                       quality, timings, measurements, std)  # fmt: skip
+        return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),
+                       stages=logs, metrics=metrics, quality=quality, timings_s=timings, measurements=measurements,
+                       std=std, ground=obs.ground, centroid=obs.points.mean(axis=0))  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:
         """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat (nearly linear)."""
@@ -526,6 +502,17 @@ class FrameFitter:
         return {key: float(np.sqrt(v + MODEL_ERROR_MM[key] ** 2)) for key, v in zip(MEASUREMENT_KEYS, var)}
 
 
+def warm_start(init: RGBDFit | FitParams, obs: Observation) -> FitParams:
+    """A copy of the parameters to start a tracking step from: a last fit's, translated by how far the
+    goat's points moved since its frame; given parameters as they are."""
+    if isinstance(init, FitParams):
+        return init.copy()
+    params = init.params.copy()
+    shift = obs.points.mean(axis=0) - init.centroid
+    params.transl += torch.as_tensor(shift, dtype=params.transl.dtype)
+    return params
+
+
 def _measure_vector(model_data, vertices: np.ndarray) -> np.ndarray:
     m = measure_model_mesh(model_data, vertices)
     return np.array([getattr(m, key) for key in MEASUREMENT_KEYS])
@@ -545,7 +532,7 @@ def visible_vertices(obs: Observation, vertices: np.ndarray, normals: np.ndarray
 
 
 def frame_metrics(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> dict[str, float]:
-    """interfaces.md's metrics for a single view (mm): observed points to the fitted surface, the
+    """The fit metrics for a single view (mm): observed points to the fitted surface, the
     visible fitted vertices to the observed points, their mean; plus the silhouette IoU."""
     mesh = trimesh.Trimesh(posed, faces, process=False)
     vis = visible_vertices(obs, posed, np.asarray(mesh.vertex_normals))
@@ -557,7 +544,9 @@ def frame_metrics(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> dic
     return out
 
 
-def quick_frame_metrics(obs: Observation, posed: np.ndarray, normals: np.ndarray, obs_tree: cKDTree) -> dict[str, float]:
+def quick_frame_metrics(
+    obs: Observation, posed: np.ndarray, normals: np.ndarray, obs_tree: cKDTree
+) -> dict[str, float]:
     """:func:`frame_metrics` from vertex KD-trees (distances to vertices, not triangles: about 1 mm
     higher on this template), without the IoU; for tracking. ``normals``: (N, 3) of ``posed``."""
     s2m = cKDTree(posed).query(obs.points, workers=1)[0]
@@ -585,19 +574,3 @@ def silhouette_iou(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> fl
     inter = (model & obs.mask & seen).sum()
     union = ((model | obs.mask) & seen).sum()
     return float(inter / max(union, 1))
-
-
-# Quality bands for one frame: a fit outside them is not reported as a measurement to trust.
-GOOD_FRAME_CHAMFER_MM, GOOD_FRAME_IOU = 15.0, 0.75
-
-
-def frame_quality(metrics: dict[str, float]) -> dict:
-    """``{"flag": "good" | "poor" | "failed", "reasons": [...]}`` from the residuals."""
-    reasons = []
-    iou = metrics.get("silhouette_iou", 1.0)
-    if metrics["chamfer"] > GOOD_FRAME_CHAMFER_MM:
-        reasons.append(f"chamfer {metrics['chamfer']:.1f} mm > {GOOD_FRAME_CHAMFER_MM:.0f}")
-    if iou < GOOD_FRAME_IOU:
-        reasons.append(f"silhouette IoU {iou:.2f} < {GOOD_FRAME_IOU}")
-    bad = metrics["chamfer"] > 2 * GOOD_FRAME_CHAMFER_MM or iou < 0.5
-    return {"flag": "failed" if bad else ("poor" if reasons else "good"), "reasons": reasons}

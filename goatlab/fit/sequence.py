@@ -100,7 +100,7 @@ def fit_frames(
         kp = keypoints(frame) if keypoints is not None else None
         try:
             obs = observe(frame, kp) if last is None else observe_tracked(frame, last, kp)
-            fit = fitter.fit(obs, init=None if last is None else last.params)
+            fit = fitter.fit(obs, init=last)
         except GoatlabInputError as e:
             last = None
             yield FrameOutcome(name, None, str(e), False)
@@ -158,8 +158,8 @@ def fit_source(
                  **({} if o.fit is None else {"quality": o.fit.quality["flag"], "metrics": o.fit.metrics,
                                                "measurements": o.fit.measurements.to_json_dict(),
                                                "seconds": o.fit.timings_s["total"]})} for o in outcomes]  # fmt: skip
-        atomic_write_text(out / "frames.json", json.dumps({"format": "goatlab.frames/1", "source": source,
-                                                            "best": best.name, "frames": rows}, indent=1) + "\n")  # fmt: skip
+        doc = {"format": "goatlab.frames/1", "source": source, "best": best.name, "frames": rows}
+        atomic_write_text(out / "frames.json", json.dumps(doc, indent=1) + "\n")
     elif best.fit.quality["flag"] == "failed":
         raise GoatlabInputError(f"{source}: the fit failed ({'; '.join(best.fit.quality['reasons'])}); "
                                 f"written to {out} for inspection, no measurement reported")  # fmt: skip

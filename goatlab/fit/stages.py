@@ -2,7 +2,9 @@
 the stopping rule. The GUI shows and edits them, the benchmarks compare them.
 
 Term weights are dimensionless: every squared residual is divided by (1 cm)^2 before it is weighted,
-so a weight of 1 on a term means "1 cm of that residual costs 1".
+so a weight of 1 on a term means "1 cm of that residual costs 1". The scale parameter's two priors are
+``scale_to_umeyama`` (the log scale against the landmarks' similarity, registration) and
+``scale_to_one`` (against 1: size belongs to the shape space, single view).
 """
 
 from __future__ import annotations
@@ -12,10 +14,10 @@ from collections.abc import Mapping
 
 PARAMETERS = ("orient", "transl", "scale", "pose", "betas", "displacements")
 TERMS = (
-    "landmark", "scan_to_model", "model_to_scan", "scale", "collision", "pose_limits", "pose_l2", "shape",
-    "laplacian", "edge", "normal",
+    "landmark", "scan_to_model", "model_to_scan", "scale_to_umeyama", "collision", "pose_limits", "pose_l2",
+    "shape", "laplacian", "edge", "normal",
     # single view
-    "depth", "model_to_depth", "depth_normal", "silhouette", "coverage", "keypoints", "ground",
+    "depth", "model_to_depth", "depth_normal", "silhouette", "coverage", "keypoints", "ground", "scale_to_one",
 )  # fmt: skip
 
 
@@ -69,19 +71,19 @@ class Stage:
         return d
 
 
-# Registration to a fused scan, coarse to fine. The paper's weights (anatomy.md) are the starting
+# Registration to a fused scan, coarse to fine. The paper's loss weights are the starting
 # point: pose fitting scale 0.1, landmark 0.1, correspondence 0.2, collision 0.1, pose prior 0.15;
 # shape fitting per part vertex 0.5, smooth 0.1, edge 0.1, normal 0.1, global 0.2. They are
 # rescaled here to this code's units (residuals in cm, Adam steps) and tuned on synthetic scans.
 REGISTRATION_STAGES: tuple[Stage, ...] = (
     Stage(
         "landmarks", ("orient", "transl", "scale", "pose", "betas"),
-        {"landmark": 1.0, "scale": 0.1, "pose_limits": 100.0, "pose_l2": 0.5, "shape": 0.05},
+        {"landmark": 1.0, "scale_to_umeyama": 0.1, "pose_limits": 100.0, "pose_l2": 0.5, "shape": 0.05},
         lr=0.02, max_iters=150, num_betas=4,
     ),
     Stage(
         "pose", ("orient", "transl", "scale", "pose", "betas"),
-        {"landmark": 0.3, "scan_to_model": 1.0, "model_to_scan": 1.0, "scale": 0.1, "collision": 10.0,
+        {"landmark": 0.3, "scan_to_model": 1.0, "model_to_scan": 1.0, "scale_to_umeyama": 0.1, "collision": 10.0,
          "pose_limits": 100.0, "pose_l2": 0.2, "shape": 0.05},
         lr=0.01, max_iters=200, max_distance=0.08, sigma=0.03,
     ),  # fmt: skip

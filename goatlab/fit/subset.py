@@ -1,10 +1,13 @@
 """The goat model evaluated on a subset of its vertices: fast enough for live single-view tracking.
 
 Linear blend skinning is per vertex, and the joints are linear in the shape coefficients, so a fit
-that only looks at a few thousand vertices need not skin all of them. With the joint regressor folded
-into the shape space (``J = J_template + J_dirs @ betas``, exact) and normals skinned with the
-blended rotations (exact for a rigid part, a close approximation at the joints), one step costs about
-a tenth of a full-mesh step on the 14,394-vertex template.
+that only looks at a few thousand vertices need not skin all of them. :class:`SubsetGoat` slices the
+model's arrays (template, shape and pose blend shapes, skinning weights) to the subset, folds the
+joint regressor into the shape space (``J = J_template + J_dirs @ betas``, exact) and calls the same
+:func:`goatlab.model.lbs.lbs` as :class:`goatlab.model.GoatModel`, so the subset's vertices are the
+full model's. Normals are skinned with the blended rotations (exact for a rigid part, a close
+approximation at the joints). One step costs about a tenth of a full-mesh step on the 14,394-vertex
+template.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ class SubsetGoat:
     """``model`` restricted to ``vertex_ids`` (plus the vertices its landmarks need).
 
     Args:
-        model: the full goat model.
+        model: the full goat model (its pose blend shapes too, when it has them).
         vertex_ids: (n,) vertices to evaluate.
     """
 
@@ -44,36 +47,33 @@ class SubsetGoat:
         lm_vertices = faces[model.landmark_faces.numpy()]  # (L, 3)
         ids = np.unique(np.concatenate([np.asarray(vertex_ids), lm_vertices.ravel()]))
         self.vertex_ids = ids
-        where = {int(v): i for i, v in enumerate(ids)}
-        self._lm_local = torch.as_tensor(np.vectorize(where.get)(lm_vertices))
-        self._lm_bary = model.landmark_bary
+        # The landmarks' triangles in subset numbering: landmark l lies on "face" l of this table.
+        local = np.searchsorted(ids, lm_vertices)
+        self.landmark_faces = torch.as_tensor(local, dtype=torch.int64)  # (L, 3)
+        self.landmark_index = torch.arange(len(local))  # (L,)
+        self.landmark_bary = model.landmark_bary  # (L, 3)
         idx = torch.as_tensor(ids)
-        self.v_template = model.v_template[idx]
-        self.shapedirs = model.shapedirs[idx]
-        self.weights = model.lbs_weights[idx]
-        self.rest_normals = vertex_normals(model.v_template, model.faces)[idx]
-        self.j_template = model.J_regressor @ model.v_template  # (J, 3)
-        self.j_dirs = torch.einsum("jn,nck->jck", model.J_regressor, model.shapedirs)  # (J, 3, K)
+        self.v_template = model.v_template[idx]  # (n, 3)
+        self.shapedirs = model.shapedirs[idx]  # (n, 3, K)
+        self.posedirs = None if model.posedirs is None else model.posedirs[idx]  # (n, 3, 9 (J - 1))
+        self.weights = model.lbs_weights[idx]  # (n, J)
+        self.rest_normals = vertex_normals(model.v_template, model.faces)[idx]  # (n, 3)
+        self.j_template, self.j_dirs = L.fold_joint_regressor(model.J_regressor, model.v_template, model.shapedirs)
         self.parents = model.parents
 
     def __call__(self, betas: Tensor, pose: Tensor, transl: Tensor, scale: Tensor) -> SubsetOutput:
         """Like :meth:`GoatModel.forward` (betas (B, K'), pose (B, J, 3), transl (B, 3), scale (B, 1))."""
         k = betas.shape[1]
-        v_shaped = self.v_template + L.blend_shapes(betas, self.shapedirs[:, :, :k])
-        j_rest = self.j_template + torch.einsum("bk,jck->bjc", betas, self.j_dirs[:, :, :k])
-        rot = L.batch_rodrigues(pose)
-        joints, rel = L.batch_rigid_transform(rot, j_rest, self.parents)
-        verts = L.skin_vertices(v_shaped, self.weights, rel)
-        blended = torch.einsum("nj,bjxy->bnxy", self.weights, rel[:, :, :3, :3])
-        normals = torch.nn.functional.normalize(torch.einsum("bnxy,ny->bnx", blended, self.rest_normals), dim=-1)
+        verts, joints, _, rel = L.lbs(
+            betas, pose, self.v_template, self.shapedirs[:, :, :k], (self.j_template, self.j_dirs[:, :, :k]),
+            self.parents, self.weights, self.posedirs,
+        )  # fmt: skip
+        normals = L.skin_normals(self.rest_normals, self.weights, rel)
         s = scale.reshape(-1, 1, 1)
         t = transl.reshape(-1, 1, 3)
         verts, joints = verts * s + t, joints * s + t
-        tri = verts[:, self._lm_local]  # (B, L, 3, 3)
-        landmarks = (tri * self._lm_bary[None, :, :, None]).sum(dim=2)
+        landmarks = L.vertices2landmarks(verts, self.landmark_faces, self.landmark_index, self.landmark_bary)
         return SubsetOutput(verts, normals, joints, landmarks)
-
-
 
 
 def spread_vertices(model: GoatModel, count: int, seed: int = 0) -> np.ndarray:

@@ -3,6 +3,11 @@
 No state, no I/O: every function takes its arrays explicitly, works for float32 and float64 and any
 batch size B, and is differentiable. Shapes use B (batch), N (vertices), J (joints), K (shape
 components), L (landmarks). Lengths are in metres, angles in radians (axis-angle vectors).
+
+:func:`lbs` is the one forward pass: :class:`goatlab.model.GoatModel` calls it on the whole mesh and
+:class:`goatlab.fit.subset.SubsetGoat` on a vertex subset (with the joint regressor folded into the
+shape space, :func:`fold_joint_regressor`). :func:`surface_points` is the numpy twin of
+:func:`vertices2landmarks`, for one mesh as numpy arrays (the model file, the template build).
 """
 
 from __future__ import annotations
@@ -129,6 +134,24 @@ def vertices2joints(j_regressor: Tensor, vertices: Tensor) -> Tensor:
     return torch.einsum("bnc,jn->bjc", vertices, j_regressor)
 
 
+def fold_joint_regressor(j_regressor: Tensor, v_template: Tensor, shapedirs: Tensor) -> tuple[Tensor, Tensor]:
+    """The joint regressor folded into the shape space (exact: the joints are linear in the betas).
+
+    ``vertices2joints(j_regressor, v_template + blend_shapes(betas, shapedirs))`` equals
+    ``j_template + blend_shapes(betas, j_dirs)``; the folded form needs no vertex outside a subset.
+
+    Args:
+        j_regressor: (J, N) regressor.
+        v_template: (N, 3) rest-pose template.
+        shapedirs: (N, 3, K) shape blend shapes.
+
+    Returns:
+        j_template: (J, 3) joints of the template.
+        j_dirs: (J, 3, K) joint displacement per unit shape coefficient.
+    """
+    return j_regressor @ v_template, torch.einsum("jn,nck->jck", j_regressor, shapedirs)
+
+
 def vertices2landmarks(vertices: Tensor, faces: Tensor, lmk_faces: Tensor, lmk_bary: Tensor) -> Tensor:
     """Surface points given as a face and barycentric coordinates.
 
@@ -145,6 +168,37 @@ def vertices2landmarks(vertices: Tensor, faces: Tensor, lmk_faces: Tensor, lmk_b
     return (tri * lmk_bary[None, :, :, None].to(vertices.dtype)).sum(dim=2)
 
 
+def surface_points(vertices: np.ndarray, faces: np.ndarray, point_faces: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """Surface points given as a face and barycentric coordinates, on one numpy mesh (float64).
+
+    The numpy twin of :func:`vertices2landmarks` (unbatched).
+
+    Args:
+        vertices: (N, 3).
+        faces: (F, 3) int vertex indices.
+        point_faces: (P,) int face index of each point.
+        bary: (P, 3) barycentric weights (rows sum to 1).
+
+    Returns:
+        (P, 3) float64 positions.
+    """
+    tri = np.asarray(vertices, dtype=np.float64)[faces[point_faces]]  # (P, 3, 3)
+    return np.einsum("pk,pkc->pc", np.asarray(bary, dtype=np.float64), tri)
+
+
+def blend_transforms(weights: Tensor, transforms: Tensor) -> Tensor:
+    """Per-vertex blend of per-joint transforms: ``T_n = sum_j w_nj T_j``.
+
+    Args:
+        weights: (N, J) skinning weights (rows sum to 1).
+        transforms: (B, J, P, Q) per-joint transforms (4 x 4 rigid transforms, or their 3 x 3 rotations).
+
+    Returns:
+        (B, N, P, Q) blended transforms.
+    """
+    return torch.einsum("nj,bjpq->bnpq", weights.to(transforms.dtype), transforms)
+
+
 def skin_vertices(vertices: Tensor, weights: Tensor, transforms: Tensor) -> Tensor:
     """Linear blend skinning: ``v' = sum_j w_j T_j [v, 1]``.
 
@@ -156,8 +210,26 @@ def skin_vertices(vertices: Tensor, weights: Tensor, transforms: Tensor) -> Tens
     Returns:
         (B, N, 3) skinned vertices.
     """
-    t = torch.einsum("nj,bjpq->bnpq", weights.to(vertices.dtype), transforms)  # (B, N, 4, 4)
+    t = blend_transforms(weights, transforms)  # (B, N, 4, 4)
     return (t[..., :3, :3] @ vertices[..., None])[..., 0] + t[..., :3, 3]
+
+
+def skin_normals(normals: Tensor, weights: Tensor, transforms: Tensor) -> Tensor:
+    """Rest-pose unit normals turned by the rotation part of the blended skinning transforms.
+
+    The rotations of :func:`skin_vertices`'s blend (blended from the joints' rotations alone, which
+    is the same blend): exact on a rigid part, a close approximation where joints mix.
+
+    Args:
+        normals: (N, 3) rest-pose unit normals.
+        weights: (N, J) skinning weights.
+        transforms: (B, J, 4, 4) per-joint transforms of rest-pose points.
+
+    Returns:
+        (B, N, 3) unit normals.
+    """
+    rot = blend_transforms(weights, transforms[:, :, :3, :3])  # (B, N, 3, 3)
+    return torch.nn.functional.normalize(torch.einsum("bnxy,ny->bnx", rot, normals), dim=-1)
 
 
 def pose_feature(rot_mats: Tensor) -> Tensor:
@@ -178,7 +250,7 @@ def lbs(
     pose: Tensor,
     v_template: Tensor,
     shapedirs: Tensor,
-    j_regressor: Tensor,
+    j_regressor: Tensor | tuple[Tensor, Tensor],
     parents: Sequence[int] | Tensor,
     weights: Tensor,
     posedirs: Tensor | None = None,
@@ -191,7 +263,9 @@ def lbs(
         pose: (B, J, 3) axis-angle rotation of each joint relative to its parent (joint 0: global).
         v_template: (N, 3) rest-pose template, metres.
         shapedirs: (N, 3, K) shape blend shapes.
-        j_regressor: (J, N) joint regressor.
+        j_regressor: (J, N) joint regressor of the shaped vertices, or the regressor folded into the
+            shape space, ``(j_template (J, 3), j_dirs (J, 3, K))`` (:func:`fold_joint_regressor`;
+            what a vertex subset needs, where ``v_template`` holds only some of the vertices).
         parents: (J,) parent indices, -1 for the root.
         weights: (N, J) skinning weights.
         posedirs: optional (N, 3, 9 (J - 1)) pose blend shapes.
@@ -205,7 +279,11 @@ def lbs(
         rel_transforms: (B, J, 4, 4) skinning transforms.
     """
     v_shaped = v_template[None].to(betas.dtype) + blend_shapes(betas, shapedirs.to(betas.dtype))
-    j_rest = vertices2joints(j_regressor.to(betas.dtype), v_shaped)
+    if isinstance(j_regressor, Tensor):
+        j_rest = vertices2joints(j_regressor.to(betas.dtype), v_shaped)
+    else:
+        j_template, j_dirs = j_regressor
+        j_rest = j_template[None].to(betas.dtype) + blend_shapes(betas, j_dirs.to(betas.dtype))
     if displacements is not None:
         v_shaped = v_shaped + displacements
     rot_mats = batch_rodrigues(pose)

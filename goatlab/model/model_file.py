@@ -25,6 +25,7 @@ import numpy as np
 from goatlab.io.atomic import atomic_write
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format
+from goatlab.model.lbs import surface_points
 
 MODEL_FORMAT = "goatlab.model/1"
 
@@ -77,11 +78,11 @@ class ModelData:
 
     def landmark_positions(self, vertices: np.ndarray) -> np.ndarray:
         """(L, 3) the annotation landmarks on a mesh (N, 3) of this model's topology."""
-        return _surface_points(vertices, self.f, self.landmark_faces, self.landmark_bary)
+        return surface_points(vertices, self.f, self.landmark_faces, self.landmark_bary)
 
     def keypoint_positions(self, vertices: np.ndarray) -> np.ndarray:
         """(P, 3) the measurement keypoints on a mesh (N, 3) of this model's topology."""
-        return _surface_points(vertices, self.f, self.keypoint_faces, self.keypoint_bary)
+        return surface_points(vertices, self.f, self.keypoint_faces, self.keypoint_bary)
 
     def validate(self, source: str = "model") -> None:
         """Check kinds, shapes, finite values, index ranges and invariants of every field; raise
@@ -140,14 +141,6 @@ class ModelData:
         out.update(self.extras)
         out["format"] = np.array(MODEL_FORMAT)
         return out
-
-
-def _surface_points(vertices: np.ndarray, faces: np.ndarray, which: np.ndarray, bary: np.ndarray) -> np.ndarray:
-    """(P, 3) points given as face ``which`` (P,) and barycentric ``bary`` (P, 3) on a mesh (N, 3).
-
-    The numpy twin of :func:`goatlab.model.lbs.vertices2landmarks` (which is the batched torch one).
-    """
-    return np.einsum("pk,pkc->pc", bary.astype(np.float64), np.asarray(vertices, dtype=np.float64)[faces[which]])
 
 
 _REQUIRED = [f.name for f in dataclasses.fields(ModelData) if f.name not in ("posedirs", "extras")]

@@ -14,6 +14,7 @@ import trimesh
 from threadpoolctl import threadpool_limits
 
 from goatlab.measure import keypoints_from_landmarks
+from goatlab.model.lbs import surface_points
 from goatlab.model.model_file import ModelData
 from goatlab.model.skeleton import JOINT_NAMES, LANDMARK_NAMES, MEASUREMENT_KEYPOINT_NAMES, PARENTS, PART_NAMES
 from goatlab.template.anatomy import ANATOMY_SD, GoatAnatomy, sample_herd
@@ -55,12 +56,14 @@ def _probe_landmarks(mesh: trimesh.Trimesh, plan: BodyPlan) -> tuple[np.ndarray,
         faces[todo[ray_idx]] = tri
         points[todo[ray_idx]] = loc
     if (faces < 0).any():
-        raise RuntimeError(f"template landmark probes missed the surface: {[LANDMARK_NAMES[i] for i in np.flatnonzero(faces < 0)]}")
+        missed = [LANDMARK_NAMES[i] for i in np.flatnonzero(faces < 0)]
+        raise RuntimeError(f"template landmark probes missed the surface: {missed}")
     return faces, surface_point(mesh, faces, points)
 
 
-def _surface_points(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Closest surface faces (P,) and barycentric coordinates (P, 3) of points (P, 3)."""
+def _closest_face_coords(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest surface faces (P,) and barycentric coordinates (P, 3) of points (P, 3): the inverse of
+    :func:`goatlab.model.lbs.surface_points`."""
     closest, _, tri = trimesh.proximity.closest_point(mesh, points)
     return tri, surface_point(mesh, tri, closest)
 
@@ -97,9 +100,9 @@ def _build(cfg: TemplateConfig) -> ModelData:
     labels = part_labels(plan.primitives, mesh.vertices)
     regressor = joint_regressor(mesh, plan.joint_array())
     lmk_faces, lmk_bary = _probe_landmarks(mesh, plan)
-    lmk_pos = np.einsum("lk,lkc->lc", lmk_bary, mesh.triangles[lmk_faces])
+    lmk_pos = surface_points(mesh.vertices, mesh.faces, lmk_faces, lmk_bary)  # the probe hits, from (face, bary)
     kp = keypoints_from_landmarks(mesh, dict(zip(LANDMARK_NAMES, lmk_pos)))
-    kp_faces, kp_bary = _surface_points(mesh, np.stack([kp[n] for n in MEASUREMENT_KEYPOINT_NAMES]))
+    kp_faces, kp_bary = _closest_face_coords(mesh, np.stack([kp[n] for n in MEASUREMENT_KEYPOINT_NAMES]))
 
     corr = correspondence(plan.primitives, mesh.vertices)
     rng = np.random.default_rng(cfg.seed)

@@ -1,0 +1,56 @@
+"""What a fitter returns: the base of :class:`goatlab.fit.register.Registration` and
+:class:`goatlab.fit.rgbd.RGBDFit`, and how either becomes a fit folder (:mod:`goatlab.fit.fit_dir`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
+from goatlab.fit.optimise import FitParams, StageLog
+from goatlab.io.atomic import atomic_write_text
+from goatlab.measure.measurements import Measurements
+
+
+@dataclasses.dataclass(kw_only=True)
+class ModelFit:
+    """A fit of the goat model (metres).
+
+    Subclasses add what their fitter knows besides (the initial alignment, the ground plane).
+    """
+
+    params: FitParams
+    posed_vertices: np.ndarray  # (N, 3) the fitted mesh in the input's frame (the scan's, the camera's)
+    rest_vertices: np.ndarray  # (N, 3) canonical rest pose, scale applied
+    faces: np.ndarray  # (F, 3)
+    stages: list[StageLog]
+    metrics: dict[str, float]  # scan_to_mesh, mesh_to_scan, chamfer (mm), other mm and fractions
+    quality: dict  # {"flag": "good" | "poor" | "failed", "reasons": [...]} (goatlab.fit.quality.grade)
+    timings_s: dict[str, float]  # seconds per stage, "metrics" and "total"
+    measurements: Measurements  # of rest_vertices, mm
+    std: dict[str, float] = dataclasses.field(default_factory=dict)  # per-measure standard deviation, mm; {}: none
+
+    def extra_quality(self) -> dict:
+        """What this kind of fit adds to ``fit.json``'s quality besides the flag, reasons and stages."""
+        return {}
+
+    def fit_result(self, source: FitSource) -> FitResult:
+        """The ``fit.json`` content; the stage log goes under ``quality["stages"]``."""
+        p = self.params.to_json()
+        log = [dataclasses.asdict(s) for s in self.stages]
+        quality = {**self.quality, **self.extra_quality(), "stages": log}
+        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
+                         source, self.metrics, self.timings_s, self.measurements, quality)  # fmt: skip
+
+    def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
+        """Write the fit folder of :mod:`goatlab.fit.fit_dir` (``fit.json`` last); with a ``std``,
+        ``measurements.json`` beside it holds the measures with their standard deviations."""
+        out = write_fit_dir(out_dir, self.fit_result(source), self.posed_vertices, self.rest_vertices, self.faces)
+        if self.std:
+            data = {**self.measurements.to_json_dict(), "std": self.std}
+            atomic_write_text(out / "measurements.json", json.dumps(data, indent=1) + "\n")
+        return out

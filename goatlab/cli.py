@@ -221,11 +221,10 @@ def cmd_shape_space(args: argparse.Namespace) -> None:
     from goatlab.fit.shape_space import evaluate_space, learn_shape_space, rest_shapes_from_fits, space_report
     from goatlab.io.atomic import atomic_write_text
     from goatlab.model import DEFAULT_MODEL_PATH, save_model
+    from goatlab.model.model_file import model_output_path
 
-    out = check_output_file(args.out, (".npz",))
+    out = model_output_path(args.out, args.model or DEFAULT_MODEL_PATH)
     check_output_file(out.with_name(f"{out.stem}.report.json"))
-    if out.resolve() == Path(args.model or DEFAULT_MODEL_PATH).resolve():
-        raise GoatlabInputError(f"{out}: refusing to overwrite the base model (an input)")
     base = _model_data(args.model)
     rest, goat_ids, fit_dirs = rest_shapes_from_fits(args.fit_dirs, base)
     t0 = time.perf_counter()

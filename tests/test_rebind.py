@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import torch
 
+from goatlab.io.atomic import next_version_path
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model
 from goatlab.model.skeleton import JOINT_INDEX
 from goatlab.template.rebind import (
     max_influences,
     moved_joints,
-    next_version_path,
     rebind,
     rest_joints,
     rest_position,

@@ -41,7 +41,7 @@ from goatlab.io.meshes import load_scan
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, save_model
-from goatlab.template.rebind import next_version_path
+from goatlab.model.model_file import model_output_path
 from goatlab.ui.annotate import SCAN_COLOR
 from goatlab.ui.common import colored_mesh_glb, guarded, look_at_box, notify, serve_forever, start_server
 from goatlab.ui.overlays import color_bar, color_bar_legend, error_colors, measurement_table, padded_box
@@ -482,12 +482,7 @@ class StudioApp:
         """Save the shape space as a model file at ``path`` (a versioned name beside it if it exists)."""
         if self.space is None:
             raise GoatlabInputError("build the shape space first")
-        if path.suffix.lower() != ".npz":
-            raise GoatlabInputError(f"{path}: a model file ends in .npz")
-        if path.resolve() == self.model_path.resolve():
-            raise GoatlabInputError(f"{path}: refusing to overwrite the model in use")
-        target = next_version_path(path) if path.exists() else path
-        target.parent.mkdir(parents=True, exist_ok=True)
+        target = model_output_path(path, self.model_path, versioned=True)
         save_model(self.space.model, target)
         self.info(f"Saved the shape space ({self.space.num_components} components) to {target}")
         return target

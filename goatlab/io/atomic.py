@@ -8,6 +8,7 @@ target is first kept as ``<stem>.prev<suffix>`` (``goat.landmarks.json`` -> ``go
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -76,3 +77,19 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, keep_previous: bool
 def atomic_write_text(path: str | os.PathLike, text: str, keep_previous: bool = True) -> Path:
     """Atomically write UTF-8 ``text`` to ``path`` (see :func:`atomic_write`)."""
     return atomic_write_bytes(path, text.encode("utf-8"), keep_previous)
+
+
+_VERSION = re.compile(r"^(?P<base>.*?)(?:\.v(?P<n>\d+))?$")
+
+
+def next_version_path(path: str | os.PathLike) -> Path:
+    """The first free versioned name beside a model file: ``goat_model.npz`` -> ``goat_model.v2.npz``,
+    ``goat_model.v2.npz`` -> ``goat_model.v3.npz`` (skipping names that exist)."""
+    p = Path(path)
+    m = _VERSION.match(p.stem)
+    base, n = m["base"], int(m["n"] or 1)
+    while True:
+        n += 1
+        candidate = p.with_name(f"{base}.v{n}{p.suffix}")
+        if not candidate.exists():
+            return candidate

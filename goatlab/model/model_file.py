@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from goatlab.io.atomic import atomic_write
+from goatlab.io.atomic import atomic_write, next_version_path
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format
+from goatlab.io.paths import check_output_file
 from goatlab.model.lbs import surface_points
 
 MODEL_FORMAT = "goatlab.model/1"
@@ -157,6 +158,25 @@ _KIND_CODES = {"float": "f", "integer": "iu", "text": "U"}
 # The largest extent of a goat's rest mesh, metres (a kid to a big buck, with margin): a model in
 # millimetres or kilometres is refused, not measured.
 MODEL_EXTENT_M = (0.3, 3.0)
+
+
+def model_output_path(path: str | os.PathLike, in_use: str | os.PathLike | None, versioned: bool = False) -> Path:
+    """Where a new model file may be saved: checked before any work.
+
+    Args:
+        path: the file asked for (``.npz``).
+        in_use: the model file in use (an input of the work): never overwritten.
+        versioned: when ``path`` exists, save beside it under the next version number
+            (:func:`goatlab.io.atomic.next_version_path`) instead of replacing it (the replaced file
+            would be kept as ``.prev.npz``).
+
+    Raises:
+        GoatlabInputError: not ``.npz``, the model in use, or a path that cannot be written.
+    """
+    p = check_output_file(path, (".npz",))
+    if in_use is not None and p.resolve() == Path(in_use).resolve():
+        raise GoatlabInputError(f"{p}: refusing to overwrite the model in use (an input)")
+    return next_version_path(p) if versioned and p.exists() else p
 
 
 def save_model(model: ModelData, path: str | os.PathLike, keep_previous: bool = True) -> Path:

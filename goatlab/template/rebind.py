@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import re
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.atomic import next_version_path
 from goatlab.model.model_file import ModelData, save_model
 from goatlab.template.rig import BLEND_LENGTH, JOINT_BLEND, MAX_INFLUENCES, joint_regressor, keep_largest
 from goatlab.template.rig import _heat_operator as heat_operator  # the template's own blend (private there)
@@ -248,22 +248,6 @@ def rest_position(
     betas = np.asarray(betas, dtype=np.float64)
     displacement = np.einsum("nck,k->nc", model.shapedirs[:, :, : len(betas)].astype(np.float64), betas)
     return shaped - model.J_regressor[joint].astype(np.float64) @ displacement
-
-
-_VERSION = re.compile(r"^(?P<base>.*?)(?:\.v(?P<n>\d+))?$")
-
-
-def next_version_path(path: str | os.PathLike) -> Path:
-    """The first free versioned name beside a model file: ``goat_model.npz`` -> ``goat_model.v2.npz``,
-    ``goat_model.v2.npz`` -> ``goat_model.v3.npz`` (skipping names that exist)."""
-    p = Path(path)
-    m = _VERSION.match(p.stem)
-    base, n = m["base"], int(m["n"] or 1)
-    while True:
-        n += 1
-        candidate = p.with_name(f"{base}.v{n}{p.suffix}")
-        if not candidate.exists():
-            return candidate
 
 
 def save_versioned(model: ModelData, in_use: str | os.PathLike) -> Path:

@@ -5,6 +5,7 @@ third-party warnings stay off the terminal."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -204,3 +205,36 @@ def test_library_warnings_stay_quiet_unless_verbose(capsys, monkeypatch) -> None
     monkeypatch.setattr(cli, "build_parser", with_noisy)
     assert main(["noisy"]) == 0 and capsys.readouterr().err == ""
     assert main(["--verbose", "noisy"]) == 0 and "deprecation notice" in capsys.readouterr().err
+
+
+# --- faults of the source: a stream stops instead of retrying ---------------------------------------
+
+def test_a_fault_every_frame_repeats_stops_the_stream(tmp_path, capsys) -> None:
+    from goatlab.capture.cameras import read_intrinsics, write_intrinsics
+    from goatlab.capture.segment import WrongIntrinsics
+    from goatlab.capture.sources import open_source
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.sequence import fit_frames
+    from goatlab.model import GoatModel
+
+    seq = tmp_path / "walk"
+    for i in range(3):
+        frame = seq / f"frame_{i}"
+        frame.mkdir(parents=True)
+        for name in ("depth.png", "color.png"):
+            (frame / name).write_bytes((VIEW / name).read_bytes())
+        k = read_intrinsics(VIEW / "intrinsics.json")
+        write_intrinsics(frame / "intrinsics.json", dataclasses.replace(k, fx=k.fx * 10, fy=k.fy * 10))
+    read = []
+
+    def frames():
+        with open_source(seq) as source:
+            for f in source:
+                read.append(f.name)
+                yield f.name, f.frame
+
+    with pytest.raises(WrongIntrinsics, match="focal length"):
+        list(fit_frames(frames(), FrameFitter(GoatModel.load())))
+    assert read == ["frame_0"]  # not retried on the next frames
+    line = _refusal(capsys, ["fit-rgbd", str(seq), "--out", str(tmp_path / "fit")], "walk")
+    assert "focal length" in line and not (tmp_path / "fit").exists()

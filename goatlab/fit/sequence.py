@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from goatlab.capture.frames import RGBDFrame
+from goatlab.capture.segment import SourceFault
 from goatlab.fit.fit_dir import FitSource
 from goatlab.fit.rgbd import FrameFitter, RGBDFit, observe, observe_tracked
 from goatlab.io.atomic import atomic_write_text
-from goatlab.io.errors import GoatlabInputError
-from goatlab.measure.measurements import MEASUREMENT_KEYS
+from goatlab.io.errors import GoatlabInputError, naming
+from goatlab.measure.measurements import MEASUREMENT_KEYS, MEASUREMENTS_FORMAT
 
 MAD_TO_STD = 1.4826
 DRIFT_FACTOR, DRIFT_MARGIN_MM = 1.3, 3.0
@@ -39,8 +40,13 @@ class Aggregate:
     frames_rejected: int  # frames whose fit failed
 
     def to_json_dict(self) -> dict:
-        return {"format": "goatlab.measurements/1", "units": "mm", **self.values, "std": self.std,
-                "spread": self.spread, "outliers": self.outliers, "frames_used": self.frames_used,
+        """The sequence's ``measurements.json``: the measurements schema (the six, mm, with ``std``),
+        nothing else; :meth:`statistics` goes into ``frames.json``."""
+        return {"format": MEASUREMENTS_FORMAT, "units": "mm", **self.values, "std": self.std}
+
+    def statistics(self) -> dict:
+        """How the values were reached: the frame-to-frame spread, outliers and frame counts."""
+        return {"spread": self.spread, "outliers": self.outliers, "frames_used": self.frames_used,
                 "frames_rejected": self.frames_rejected}  # fmt: skip
 
 
@@ -93,6 +99,11 @@ def fit_frames(
         frames: ``(name, frame)`` pairs.
         fitter: the fitter (its model and stages).
         keypoints: optional detector ``frame -> Keypoints2D``.
+
+    Raises:
+        SourceFault: a fault every later frame would repeat (wrong intrinsics, depth of the wrong
+            kind): the stream stops instead of retrying it frame after frame. Any other refusal of
+            a frame (no goat in view, too few pixels) is that frame's outcome.
     """
     last: RGBDFit | None = None
     anchor = np.inf  # chamfer (mm) of the last cold fit
@@ -101,6 +112,8 @@ def fit_frames(
         try:
             obs = observe(frame, kp) if last is None else observe_tracked(frame, last, kp)
             fit = fitter.fit(obs, init=last)
+        except SourceFault:
+            raise  # every later frame would repeat it: the stream stops with its message
         except GoatlabInputError as e:
             last = None
             yield FrameOutcome(name, None, str(e), False)
@@ -139,10 +152,11 @@ def fit_source(
     """
     out = Path(out_dir)
     outcomes = []
-    for outcome in fit_frames(frames, fitter, keypoints):
-        outcomes.append(outcome)
-        if progress is not None:
-            progress(outcome)
+    with naming(source):
+        for outcome in fit_frames(frames, fitter, keypoints):
+            outcomes.append(outcome)
+            if progress is not None:
+                progress(outcome)
     fitted = [o for o in outcomes if o.fit is not None]
     if not fitted:
         first = outcomes[0].error if outcomes else "the source holds no frame"
@@ -158,7 +172,8 @@ def fit_source(
                  **({} if o.fit is None else {"quality": o.fit.quality["flag"], "metrics": o.fit.metrics,
                                                "measurements": o.fit.measurements.to_json_dict(),
                                                "seconds": o.fit.timings_s["total"]})} for o in outcomes]  # fmt: skip
-        doc = {"format": "goatlab.frames/1", "source": source, "best": best.name, "frames": rows}
+        doc = {"format": "goatlab.frames/1", "source": source, "best": best.name,
+               "aggregate": aggregate.statistics(), "frames": rows}  # fmt: skip
         atomic_write_text(out / "frames.json", json.dumps(doc, indent=1) + "\n")
     elif best.fit.quality["flag"] == "failed":
         raise GoatlabInputError(f"{source}: the fit failed ({'; '.join(best.fit.quality['reasons'])}); "

@@ -4,7 +4,7 @@ The registrations' rest meshes (on the model's topology, metres, canonical frame
 aligned onto the base template (rotation and translation, not scale: size is shape), so that
 residue of pose and placement stays out of the PCA; the frames of each goat are averaged, so a goat
 scanned many times weighs as much as one scanned once; the PCA of the goats about their mean
-(:func:`goatlab.template.shape_space.pca_shape_space`) gives ``shapedirs`` scaled by their standard
+(:func:`goatlab.model.pca.pca_shape_space`) gives ``shapedirs`` scaled by their standard
 deviations (betas are standard normal), and the mean becomes the new ``v_template``.
 
 The evaluation is the usual one for statistical shape models, in millimetres of mean vertex
@@ -27,7 +27,7 @@ from trimesh.registration import procrustes
 from goatlab.fit.fit_dir import FIT_JSON, find_fit_dirs, fit_goat_id, read_fit_dir, read_rest_vertices
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
-from goatlab.template.shape_space import pca_shape_space
+from goatlab.model.pca import pca_shape_space
 
 REPORT_FORMAT = "goatlab.shape-space-report/1"
 DEFAULT_MAX_COMPONENTS = 48

@@ -9,6 +9,7 @@ of a shape space are therefore truly out of shape.
 from __future__ import annotations
 
 import dataclasses
+
 import numpy as np
 import scipy.sparse as sp
 import trimesh
@@ -18,7 +19,7 @@ from goatlab.model.model_file import ModelData
 from goatlab.model.skeleton import JOINT_INDEX, PART_NAMES
 from goatlab.template.anatomy import GoatAnatomy, anatomy_for_age
 from goatlab.template.body_plan import body_plan
-from goatlab.template.shape_space import Correspondence, correspondence, shape_goat
+from goatlab.template.morph import Correspondence, correspondence, shape_goat
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,11 +16,12 @@ from threadpoolctl import threadpool_limits
 from goatlab.measure import keypoints_from_landmarks
 from goatlab.model.lbs import surface_points
 from goatlab.model.model_file import ModelData
+from goatlab.model.pca import pca_shape_space
 from goatlab.model.skeleton import JOINT_NAMES, LANDMARK_NAMES, MEASUREMENT_KEYPOINT_NAMES, PARENTS, PART_NAMES
 from goatlab.template.anatomy import ANATOMY_SD, GoatAnatomy, sample_herd
 from goatlab.template.body_plan import BodyPlan, body_plan
+from goatlab.template.morph import anatomy_directions, correspondence, shape_goat
 from goatlab.template.rig import joint_regressor, part_labels, skinning_weights, surface_point
-from goatlab.template.shape_space import anatomy_directions, correspondence, pca_shape_space, shape_goat
 from goatlab.template.surface import decimate, loop_subdivision_matrix, mesh_field, project_to_surface
 
 log = logging.getLogger(__name__)

@@ -3,7 +3,7 @@
 Each primitive gives an approximate signed distance (metres, negative inside) and a pair of maps
 between world points and normalised local coordinates. The local maps let a template vertex follow
 its primitive when the anatomy changes (same local coordinates, new primitive), which is how other
-goats get the template's topology (:mod:`goatlab.template.shape_space`).
+goats get the template's topology (:mod:`goatlab.template.morph`).
 
 Distances are Euclidean-exact only on the surface of spheres and circular limbs; elsewhere they are
 first-order estimates (gradient magnitude between 1 and the axis ratio), good enough for meshing and

@@ -1,9 +1,10 @@
-"""Other goats on the template's topology, and the initial PCA shape space.
+"""Other goats on the template's topology: the template morphed to another anatomy.
 
 A template vertex keeps its local coordinates in the primitives it is made of; for another anatomy
 those primitives move and resize, the vertex follows them (blended by membership), then snaps onto
-the new goat's surface. PCA of the resulting rest-pose displacements over a sampled herd gives the
-shipped ``shapedirs``. (The registration issue replaces it with a space learned from scans.)
+the new goat's surface. PCA (:func:`goatlab.model.pca.pca_shape_space`) of the rest-pose
+displacements of a sampled herd gives the shipped ``shapedirs``; ``goatlab shape-space`` learns
+another space from registrations (:mod:`goatlab.fit.shape_space`).
 """
 
 from __future__ import annotations
@@ -52,34 +53,6 @@ def shape_goat(corr: Correspondence, anatomy: GoatAnatomy, project: bool = True)
         pts = plan.primitives[q].from_local(corr.local[sel])
         np.add.at(out, corr.rows[sel], corr.weight[sel, None] * pts)
     return project_to_surface(plan.primitives, out, iterations=3) if project else out
-
-
-def pca_shape_space(
-    displacements: np.ndarray, max_components: int = 20, variance: float = 0.999
-) -> tuple[np.ndarray, np.ndarray]:
-    """PCA of rest-pose displacements from the template (uncentred: betas = 0 is the template).
-
-    Args:
-        displacements: (G, N, 3) metres.
-        max_components: upper bound on K.
-        variance: keep the fewest components that explain this fraction of the total.
-
-    Returns:
-        shapedirs: (N, 3, K), component k scaled by its standard deviation (betas are N(0, 1)).
-        shape_std: (K,) standard deviation of each component, metres RMS over vertices.
-    """
-    g, n, _ = displacements.shape
-    d = displacements.reshape(g, -1)
-    _, sv, vt = np.linalg.svd(d, full_matrices=False)
-    var = sv**2 / g
-    k = int(min(max_components, np.searchsorted(np.cumsum(var) / var.sum(), variance) + 1))
-    comps = vt[:k]
-    # Fix each component's sign (largest entry positive) so that the same data give the same file.
-    signs = np.sign(comps[np.arange(k), np.abs(comps).argmax(axis=1)])
-    comps = comps * signs[:, None]
-    std = np.sqrt(var[:k])
-    shapedirs = (comps * std[:, None]).T.reshape(n, 3, k)
-    return shapedirs, std / np.sqrt(n)
 
 
 def anatomy_directions(corr: Correspondence, template: np.ndarray) -> np.ndarray:

@@ -123,9 +123,11 @@ class MeshRegulariser:
         pairs = np.stack([f[:-1][same], f[1:][same]], axis=1)
         return cls(lap_t, torch.as_tensor(e), torch.as_tensor(pairs))
 
-    def laplacian_loss(self, displacement: Tensor) -> Tensor:
-        """Mean squared Laplacian (metres^2) of a displacement field (N, 3)."""
-        return (torch.sparse.mm(self.laplacian, displacement) ** 2).sum(dim=1).mean()
+    def laplacian_loss(self, displacement: Tensor, stiffness: Tensor | None = None) -> Tensor:
+        """Mean squared Laplacian (metres^2) of a displacement field (N, 3), each vertex's weighted
+        by ``stiffness`` (N, 1) when given (stiffer legs, ears and tail)."""
+        lap2 = torch.sparse.mm(self.laplacian, displacement) ** 2
+        return (lap2 if stiffness is None else stiffness * lap2).sum(dim=1).mean()
 
     def edge_loss(self, vertices: Tensor, reference: Tensor) -> Tensor:
         """Mean squared change of edge lengths (metres^2) from ``reference`` (N, 3) to ``vertices``."""

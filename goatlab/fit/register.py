@@ -138,7 +138,7 @@ class ScanTerms:
         self.m2s: Pairs | None = None
 
     def stiffness(self, stage: Stage) -> Tensor:
-        """(N, 1) per-vertex multiplier of the displacement regularisers."""
+        """(N, 1) per-vertex multiplier of the Laplacian term (the stage's part_stiffness)."""
         per_part = np.array([stage.part_stiffness.get(n, 1.0) for n in self._stiff_names])
         return torch.as_tensor(per_part[self.part_labels], dtype=self.targets.dtype)[:, None]
 
@@ -174,8 +174,7 @@ class ScanTerms:
             rest = out.v_shaped[0]
             base = rest - d
             stiff = self.stiffness(stage)
-            lap = torch.sparse.mm(self.regulariser.laplacian, d)
-            terms["laplacian"] = (stiff * lap**2).sum(dim=1).mean() / UNIT**2
+            terms["laplacian"] = self.regulariser.laplacian_loss(d, stiff) / UNIT**2
             terms["edge"] = self.regulariser.edge_loss(rest, base) / UNIT**2
             terms["normal"] = self.regulariser.normal_loss(rest, self.faces, base)
         return terms

@@ -37,7 +37,8 @@ class Stage:
         max_distance: correspondences further apart are ignored (metres).
         sigma: the robust kernel's scale (metres).
         num_betas: shape components used (None: all of the model's).
-        part_stiffness: multiplier of the displacement regularisers per part name (others 1).
+        part_stiffness: multiplier of the Laplacian term per part name (others 1); the edge and
+            normal terms are not scaled.
         lr_scale: multiplier of ``lr`` per parameter (betas are in standard deviations and must
             travel a few units in a stage, where a joint moves a few tenths of a radian).
     """

@@ -32,7 +32,8 @@ from goatlab.fit.batch import ScanEntry, discover_scans
 from goatlab.fit.fit_dir import FitSource, find_fit_dirs
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.quality import REGISTRATION_BANDS
-from goatlab.fit.register import GroundTruth, Registration, Scan, read_landmark_file, register_scan
+from goatlab.fit.register import GroundTruth, Registration, Scan, register_scan
+from goatlab.io.landmarks import read_landmark_file
 from goatlab.fit.shape_space import LearnedSpace, learn_shape_space, rest_shapes_from_fits
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError

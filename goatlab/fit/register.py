@@ -32,9 +32,9 @@ from goatlab.fit.quality import REGISTRATION_BANDS, grade
 from goatlab.fit.result import ModelFit
 from goatlab.fit.rigid import Similarity, umeyama
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
-from goatlab.io.errors import GoatlabInputError
+from goatlab.io.errors import GoatlabInputError, naming
 from goatlab.io.jsonfile import read_json
-from goatlab.io.landmarks import LandmarkSet, read_landmarks, read_pp
+from goatlab.io.landmarks import LandmarkSet, read_landmark_file
 from goatlab.io.meshes import check_goat_sized, load_mesh, load_scan
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.model.goat_model import GoatModel
@@ -295,12 +295,6 @@ class GroundTruth:
         return out
 
 
-def read_landmark_file(path: str | os.PathLike) -> LandmarkSet:
-    """A ``*.landmarks.json`` or MeshLab ``.pp`` file."""
-    p = Path(path)
-    return read_pp(p) if p.suffix.lower() == ".pp" else read_landmarks(p)
-
-
 def register_files(
     scan_path: str | os.PathLike,
     landmarks_path: str | os.PathLike,
@@ -322,7 +316,9 @@ def register_files(
     check_goat_sized(geometry.vertices if isinstance(geometry, trimesh.Trimesh) else geometry, scan_path, units)
     scan = Scan.from_geometry(geometry, str(scan_path))
     truth = GroundTruth.from_dir(scan_path.parent / "gt")
-    reg = register_scan(scan, read_landmark_file(landmarks_path), model, ground_truth=truth)
+    landmarks = read_landmark_file(landmarks_path)
+    with naming(landmarks_path):  # too few landmarks, landmarks of another scan: the file is the user's to fix
+        reg = register_scan(scan, landmarks, model, ground_truth=truth)
     reg.write(out_dir, FitSource(str(scan_path), goat_id, frame_id))
     return reg
 

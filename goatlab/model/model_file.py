@@ -1,6 +1,6 @@
 """The model file (``*.npz``): SMPL/SMAL field names plus goatlab's own, read and written exactly.
 
-Fields (see ``shared/spec/interfaces.md``), N vertices, F faces, J joints, K shape components:
+Fields, N vertices, F faces, J joints, K shape components (metres, the model frame):
 ``v_template (N,3)``, ``f (F,3)``, ``shapedirs (N,3,K)``, ``J_regressor (J,N)``, ``weights (N,J)``,
 ``kintree_table (2,J)`` (row 0 parents, -1 for the root; row 1 joint ids), ``joint_names (J,)``,
 ``shape_std (K,)``, ``landmark_names/landmark_faces/landmark_bary``, ``keypoint_names/keypoint_faces/
@@ -8,7 +8,8 @@ keypoint_bary`` (measurement keypoints), ``part_labels (N,)`` with ``part_names`
 optionally ``posedirs (N,3,9(J-1))``. Any other array is kept in ``extras`` and written back.
 
 Files are written deterministically (fixed zip timestamps), so the same model gives the same bytes,
-and atomically, keeping the previous version.
+and atomically, keeping the previous version. Reading checks every field's kind, shape, finite
+values and index ranges, and that the mean shape is goat-sized in metres.
 """
 
 from __future__ import annotations

@@ -152,9 +152,10 @@ def cmd_register(args: argparse.Namespace) -> None:
     if not ready:
         raise GoatlabInputError(f"{src}: no scan with landmarks to register ({len(entries)} scans, none with a "
                                 "<stem>.landmarks.json beside it)")  # fmt: skip
-    for e in entries:
-        if e.landmarks is None:
-            print(f"skipping {e.scan}: no landmark file beside it")
+    unlabelled = [str(e.scan) for e in entries if e.landmarks is None]
+    if not args.json:
+        for scan in unlabelled:
+            print(f"skipping {scan}: no landmark file beside it")
     if not args.verbose:  # the cluster's own log lines (dashboard notes and the like)
         logging.getLogger("distributed").setLevel(logging.ERROR)
     jobs = [Job(e.job_id, out / e.job_id, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
@@ -162,7 +163,8 @@ def cmd_register(args: argparse.Namespace) -> None:
     results = run_batch(jobs, register_job, scheduler=args.scheduler, workers=args.workers, progress=not args.json)
     summary = {"format": "goatlab.register-batch/1", "out": str(out),
                "done": sum(r.status == "done" for r in results), "skipped": sum(r.status == "skipped" for r in results),
-               "failed": [{"id": r.id, "error": r.error} for r in results if r.status == "failed"]}  # fmt: skip
+               "failed": [{"id": r.id, "error": r.error} for r in results if r.status == "failed"],
+               "no_landmarks": unlabelled}  # fmt: skip
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -173,7 +173,8 @@ def cmd_register(args: argparse.Namespace) -> None:
         for f in summary["failed"]:
             print(f"  failed {f['id']}: {f['error']}")
     if summary["failed"]:
-        raise GoatlabInputError(f"{len(summary['failed'])} of {len(results)} registrations failed (listed above)")
+        raise GoatlabInputError(f"{src}: {len(summary['failed'])} of {len(results)} registrations failed "
+                                f"({'listed in the JSON' if args.json else 'listed above'})")  # fmt: skip
 
 
 def cmd_fit_rgbd(args: argparse.Namespace) -> None:
@@ -203,7 +204,7 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
                 what = f"{o.fit.quality['flag']}, chamfer {o.fit.metrics['chamfer']:.1f} mm" if o.fit else o.error
                 print(f"  frame {o.name}: {what}", flush=True)
 
-        result = fit_source(frames, fitter, args.out, str(args.source), detector, progress)
+        result = fit_source(frames, fitter, args.out, str(args.source), detector, progress, args.keep_failed)
     if args.json:
         print((Path(args.out) / "measurements.json").read_text())
         return
@@ -419,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keypoints", help="2D keypoints (keypoints.json) of a single frame")
     p.add_argument("--detector", help="a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx)")
     p.add_argument("--max-frames", type=_at_least(1), help="fit at most this many frames of a sequence")
+    p.add_argument("--keep-failed", action="store_true",
+                   help="write a single frame's fit folder even when the fit failed (for inspection)")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--json", action="store_true", help="print the measurements as JSON")
     p.set_defaults(func=cmd_fit_rgbd)

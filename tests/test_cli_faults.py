@@ -238,3 +238,29 @@ def test_a_fault_every_frame_repeats_stops_the_stream(tmp_path, capsys) -> None:
     assert read == ["frame_0"]  # not retried on the next frames
     line = _refusal(capsys, ["fit-rgbd", str(seq), "--out", str(tmp_path / "fit")], "walk")
     assert "focal length" in line and not (tmp_path / "fit").exists()
+
+
+def test_a_failed_fit_is_refused_and_leaves_nothing_unless_kept(tmp_path, capsys) -> None:
+    """A frame of a flat wall 1.5 m away, with a floor: nothing goat-like fits it well."""
+    import cv2
+
+    from goatlab.capture.cameras import read_intrinsics
+
+    frame = tmp_path / "wall"
+    frame.mkdir()
+    k = read_intrinsics(VIEW / "intrinsics.json")
+    (frame / "intrinsics.json").write_bytes((VIEW / "intrinsics.json").read_bytes())
+    (frame / "color.png").write_bytes((VIEW / "color.png").read_bytes())
+    depth = cv2.imread(str(VIEW / "depth.png"), cv2.IMREAD_UNCHANGED)
+    rows = np.arange(k.height)[:, None] * np.ones(k.width)[None]
+    box = (rows > k.height * 0.25) & (rows < k.height * 0.6)
+    box &= (np.arange(k.width)[None] > k.width * 0.3) & (np.arange(k.width)[None] < k.width * 0.7)
+    depth[box] = np.minimum(depth[box], 1500)  # a goat-sized flat board standing in the corridor
+    cv2.imwrite(str(frame / "depth.png"), depth)
+    code = main(["fit-rgbd", str(frame), "--out", str(tmp_path / "fit")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "wall" in err[0], err
+    assert not (tmp_path / "fit").exists()
+    if "the fit failed" in err[0]:
+        assert main(["fit-rgbd", str(frame), "--out", str(tmp_path / "fit"), "--keep-failed"]) == 2
+        assert (tmp_path / "fit" / "fit.json").is_file()

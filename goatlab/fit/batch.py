@@ -20,6 +20,7 @@ import dataclasses
 import logging
 import os
 import shutil
+import sys
 import time
 import traceback
 import uuid
@@ -166,7 +167,7 @@ def run_batch(
         scheduler: address of a running Dask scheduler (``tcp://host:8786``); None starts a local
             cluster (one single-threaded worker process per core, on 127.0.0.1, no dashboard).
         workers: local worker processes (default: the machine's cores); only without ``scheduler``.
-        progress: show a progress bar (stderr).
+        progress: show a progress bar (on stdout: stderr holds nothing but a refusal).
 
     Returns:
         One result per job, in the order of ``jobs``.
@@ -182,7 +183,7 @@ def run_batch(
     todo = [j for j in jobs if j.id not in results]
     if todo:
         with _client(scheduler, workers) as client, tqdm(
-            total=len(jobs), initial=len(results), unit="fit", disable=not progress
+            total=len(jobs), initial=len(results), unit="fit", disable=not progress, file=sys.stdout
         ) as bar:  # fmt: skip
             futures = {client.submit(run_job, fn, job, pure=False): job for job in todo}
             failed = 0

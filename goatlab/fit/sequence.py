@@ -139,6 +139,7 @@ class SourceFit:
 def fit_source(
     frames: Iterable[tuple[str, RGBDFrame]], fitter: FrameFitter, out_dir: str | os.PathLike, source: str,
     keypoints: Callable[[RGBDFrame], object] | None = None, progress: Callable[[FrameOutcome], None] | None = None,
+    keep_failed: bool = False,
 ) -> SourceFit:  # fmt: skip
     """Fit one frame, or a sequence, and write the fit folder ``out_dir``.
 
@@ -147,8 +148,12 @@ def fit_source(
     ``measurements.json`` holding the robust aggregate over the frames and ``frames.json`` each
     frame's flag, metrics, measurements or error.
 
+    A single frame whose fit failed is refused, and its fit folder is written only with
+    ``keep_failed`` (for inspection), so a refusal leaves nothing behind by default.
+
     Raises:
-        GoatlabInputError: no frame could be fitted (the first frame's reason), or none fitted well.
+        GoatlabInputError: no frame could be fitted (the first frame's reason), or a single frame's
+            fit failed.
     """
     out = Path(out_dir)
     outcomes = []
@@ -163,6 +168,12 @@ def fit_source(
         raise GoatlabInputError(f"{source}: {first}")
     usable = [o for o in fitted if o.fit.quality["flag"] != "failed"] or fitted
     best = min(usable, key=lambda o: (o.fit.quality["flag"] != "good", o.fit.metrics["chamfer"]))
+    if len(outcomes) == 1 and best.fit.quality["flag"] == "failed":
+        if keep_failed:
+            best.fit.write(out, FitSource(source, None, best.name))
+        kept = f"written to {out} for inspection" if keep_failed else "nothing written (--keep-failed writes it)"
+        raise GoatlabInputError(f"{source}: the fit failed ({'; '.join(best.fit.quality['reasons'])}); "
+                                f"no measurement reported, {kept}")  # fmt: skip
     best.fit.write(out, FitSource(source, None, best.name))
     aggregate = None
     if len(outcomes) > 1:
@@ -175,7 +186,4 @@ def fit_source(
         doc = {"format": "goatlab.frames/1", "source": source, "best": best.name,
                "aggregate": aggregate.statistics(), "frames": rows}  # fmt: skip
         atomic_write_text(out / "frames.json", json.dumps(doc, indent=1) + "\n")
-    elif best.fit.quality["flag"] == "failed":
-        raise GoatlabInputError(f"{source}: the fit failed ({'; '.join(best.fit.quality['reasons'])}); "
-                                f"written to {out} for inspection, no measurement reported")  # fmt: skip
     return SourceFit(out, best, aggregate, outcomes)

@@ -35,11 +35,12 @@ from goatlab.fit.assist import model_proposer
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
 from goatlab.model.skeleton import LANDMARK_NAMES
-from goatlab.ui.common import colored_mesh_glb, guarded, load_png, look_at_box, notify, serve_forever, start_server
+from goatlab.ui.common import (
+    SCAN_COLOR, colored_mesh_glb, guarded, load_png, look_at_box, notify, serve_forever, start_server,
+)
 
 log = logging.getLogger(__name__)
 
-SCAN_COLOR = (200, 190, 172)  # a scan without colours: the colour of a Saanen's coat in barn light
 STATUS_COLORS = {"placed": (30, 150, 60), "unsure": (245, 150, 0), "selected": (220, 20, 110)}
 PROPOSAL_COLOR = (40, 120, 240)
 MARKER_RADIUS = 0.007  # metres

@@ -29,6 +29,7 @@ from goatlab.io.errors import GoatlabInputError
 log = logging.getLogger(__name__)
 
 LOOPBACK = "127.0.0.1"
+SCAN_COLOR = (200, 190, 172)  # a scan without colours: the colour of a Saanen's coat in barn light
 
 
 def is_loopback(host: str) -> bool:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import read_json_format
 
 log = logging.getLogger(__name__)
 
@@ -64,12 +65,9 @@ def _pid_alive(pid: int) -> bool:
 def read_lock(path: str | os.PathLike) -> dict | None:
     """The lock file's fields, or None when it is absent or unreadable."""
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        return read_json_format(path, LOCK_FORMAT)
+    except GoatlabInputError:  # absent, half-written or foreign: no lock to honour
         return None
-    if not isinstance(data, dict) or data.get("format") != LOCK_FORMAT:
-        return None
-    return data
 
 
 def describe_lock(info: dict) -> str:

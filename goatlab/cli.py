@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from goatlab.io.errors import GoatlabInputError
-from goatlab.io.paths import check_output_file, check_output_folder
+from goatlab.io.paths import check_output_file, check_output_folder, remove_empty_folders
 
 
 def _model_data(path: str | None):
@@ -117,10 +117,24 @@ def cmd_template(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components")
 
 
+def _read_stages(path: str, terms: Sequence[str], parameters: Sequence[str], model: str | None) -> tuple:
+    """The stages of a ``--stages`` file, checked before any work (part names against the model's)."""
+    from goatlab.fit.stages import check_part_names, read_stage_file
+
+    stages = read_stage_file(path, terms, parameters)
+    if any(s.part_stiffness for s in stages):
+        check_part_names(stages, _model_data(model).part_names, path)
+    return stages
+
+
 def cmd_register(args: argparse.Namespace) -> None:
     from goatlab.fit.batch import Job, discover_scans, run_batch
     from goatlab.fit.register import register_files, register_job
+    from goatlab.fit.stages import PARAMETERS, REGISTRATION_STAGES, REGISTRATION_TERMS
 
+    stages = REGISTRATION_STAGES
+    if args.stages:  # a bad stage file is refused before any work
+        stages = _read_stages(args.stages, REGISTRATION_TERMS, PARAMETERS, args.model)
     src, out = Path(args.scan), Path(args.out)
     if not src.exists():
         raise GoatlabInputError(f"{src}: no such scan or dataset")
@@ -132,7 +146,7 @@ def cmd_register(args: argparse.Namespace) -> None:
         import torch
 
         torch.set_num_threads(1)  # as each worker of a batch registers its scan
-        reg = register_files(src, landmarks, out, args.model)
+        reg = register_files(src, landmarks, out, args.model, stages=stages)
         if args.json:
             print((out / "fit.json").read_text())
             return
@@ -158,8 +172,10 @@ def cmd_register(args: argparse.Namespace) -> None:
             print(f"skipping {scan}: no landmark file beside it")
     if not args.verbose:  # the cluster's own log lines (dashboard notes and the like)
         logging.getLogger("distributed").setLevel(logging.ERROR)
+    out_existed = out.exists()
     jobs = [Job(e.job_id, out / e.job_id, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
-                                           "goat_id": e.goat_id, "frame_id": e.frame_id}) for e in ready]  # fmt: skip
+                                           "goat_id": e.goat_id, "frame_id": e.frame_id, "stages": stages})
+            for e in ready]  # fmt: skip
     results = run_batch(jobs, register_job, scheduler=args.scheduler, workers=args.workers, progress=not args.json)
     summary = {"format": "goatlab.register-batch/1", "out": str(out),
                "done": sum(r.status == "done" for r in results), "skipped": sum(r.status == "skipped" for r in results),
@@ -173,6 +189,8 @@ def cmd_register(args: argparse.Namespace) -> None:
         for f in summary["failed"]:
             print(f"  failed {f['id']}: {f['error']}")
     if summary["failed"]:
+        if not out_existed:
+            remove_empty_folders(out)  # a batch that wrote no fit leaves no folder behind
         raise GoatlabInputError(f"{src}: {len(summary['failed'])} of {len(results)} registrations failed "
                                 f"({'listed in the JSON' if args.json else 'listed above'})")  # fmt: skip
 
@@ -184,16 +202,21 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
 
     from goatlab.capture.sources import open_source
     from goatlab.fit.keypoints2d import keypoint_finder
-    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, FrameFitter, single_view_stages
     from goatlab.fit.sequence import fit_source
+    from goatlab.fit.stages import SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS
     from goatlab.model import GoatModel
 
+    cold, track = RGBD_STAGES, TRACK_STAGE
+    if args.stages:
+        stages = _read_stages(args.stages, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, args.model)
+        cold, track = single_view_stages(stages, args.stages)
     torch.set_num_threads(1)
     if args.keypoints and args.detector:
         raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
     check_output_folder(args.out)
     detector = keypoint_finder(args.keypoints, args.detector, args.source)
-    fitter = FrameFitter(GoatModel.load(args.model))
+    fitter = FrameFitter(GoatModel.load(args.model), cold, track)
     with open_source(args.source, fitter.model.data) as source:
         frames = ((f.name, f.frame) for f in source)
         if args.max_frames:
@@ -410,6 +433,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=["train", "test"], help="a dataset's split only")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: a local cluster")
     p.add_argument("--workers", type=_at_least(1), help="local worker processes (default: the machine's cores)")
+    p.add_argument("--stages", metavar="FILE",
+                   help="a stage file (JSON {\"format\": \"goatlab.stages/1\", \"stages\": [...]}, each stage as in "
+                   "goatlab/fit/stages.py) run in its order instead of the default landmarks, pose, shape, detail; "
+                   "fit.json records the stages run with their loss per iteration")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the fit (or the batch summary) as JSON")
     p.set_defaults(func=cmd_register)
 
@@ -423,6 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-failed", action="store_true",
                    help="write a single frame's fit folder even when the fit failed (for inspection)")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--stages", metavar="FILE",
+                   help="a stage file (goatlab.stages/1, as for register): a stage named \"track\" replaces the "
+                   "tracking stage of a sequence's warm-started frames; the others, two at least and in their order, "
+                   "replace the cold fit's place, pose, shape (the first is tried from eight headings); what the "
+                   "file does not give keeps its default")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the measurements as JSON")
     p.set_defaults(func=cmd_fit_rgbd)
 

@@ -656,7 +656,8 @@ def build_cases() -> list[Case]:
     add("register:dataset_scan_without_landmarks", lambda c: _named(["register"], _dataset(c, "dataset_nolms", landmarks=False), ["--out", str(c.out("fits"))], timeout=FIT_TIMEOUT_S),
         "the scan is skipped with a line, then the refusal")  # fmt: skip
     add("register:dataset_broken_scan", lambda c: Run(["register", str(_dataset(c, "dataset_broken", broken=True)), "--out", str(c.out("fits")), "--workers", "1"],
-                                                       "s1.ply", FIT_TIMEOUT_S), "the broken scan s1.ply (with landmarks) in a plain dataset folder")  # fmt: skip
+                                                       ("s1.ply", "dataset_broken"), FIT_TIMEOUT_S),
+        "the broken scan s1.ply (with landmarks) in a plain dataset folder; the refusal may name the scan or the dataset")  # fmt: skip
     add("register:dataset_index_not_json", lambda c: _named(["register"], _synth_dataset(c, "dataset_badindex", "{not json"), ["--out", str(c.out("fits"))]))
     add("register:dataset_index_lists_missing_scan", lambda c: _named(["register"], _synth_dataset(c, "dataset_missingscan", None), ["--out", str(c.out("fits"))]))
     add("register:workers_0", lambda c: Run(["register", str(_dataset(c, "dataset_w0")), "--out", str(c.out("fits")), "--workers", "0"], None, timeout=FIT_TIMEOUT_S))

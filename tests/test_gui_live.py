@@ -161,7 +161,8 @@ def test_studio_registers_accepts_and_learns_a_space(browser, tmp_path) -> None:
         app = StudioApp(server, data, DEFAULT_MODEL_PATH, fits)
         for i in range(len(app.stages)):
             app.set_stage(i, max_iters=10)  # as typed into the panel
-        assert [s.max_iters for s in app.stages] == [10] * 4
+        app.set_stage(0, landmark=2.0)
+        assert [s.max_iters for s in app.stages] == [10] * 4 and app.stages[0].weights["landmark"] == 2.0
         page, _ = browser.open(server)
         browser.dismiss_notifications(page)
         page.get_by_role("button", name="Register", exact=True).click()
@@ -178,6 +179,10 @@ def test_studio_registers_accepts_and_learns_a_space(browser, tmp_path) -> None:
         wait_for(lambda: (out / "fit.json").is_file(), 20, "the accepted fit folder")
         fit = read_fit_dir(out)
         assert fit.source.scan == str(data / "scan.ply") and "gt_chamfer" in fit.metrics
+        # fit.json records the stages as edited, each with its loss per iteration; the page plots them.
+        assert [s["max_iters"] for s in fit.stages] == [10] * 4 and fit.stages[0]["weights"]["landmark"] == 2.0
+        assert all(len(s["run"]["history"]) == s["run"]["iterations"] for s in fit.stages)
+        _page_text(page, "loss per iteration", 20)  # the loss plot's title
         app.accept()  # again: the first is kept
         assert (out / "fit.prev.json").is_file() and (out / "rest.prev.ply").is_file()
 

@@ -2,11 +2,13 @@
 
 Pick a scan that has landmarks; "Register" runs the registration stages
 (:data:`goatlab.fit.stages.REGISTRATION_STAGES`, their iterations and weights editable in the panel)
-in a background thread, the goat updating on the scan as it fits (:func:`goatlab.fit.register.register_scan`).
+in a background thread, the goat updating on the scan as it fits (:func:`goatlab.fit.register.register_scan`),
+and plots the loss of every iteration when it is done (:func:`goatlab.fit.optimise.loss_curve`).
 The finished fit shows each vertex's distance to the scan as a blue-to-red heat map with its colour
 bar, its metrics and measurements; "Accept" writes its fit folder to ``FITS/<goat>/<frame>`` (a fit
-accepted before is kept as ``*.prev.*``). "Build" learns a shape space from the accepted fits
-(:mod:`goatlab.fit.shape_space`; two goats at least), plots its explained variance, and lets
+accepted before is kept as ``*.prev.*``), its ``fit.json`` recording the stages as edited and their
+losses. "Build" learns a shape space from the accepted fits (:mod:`goatlab.fit.shape_space`; two
+goats at least), plots its explained variance, and lets
 sliders walk each component over +-3 standard deviations; "Save model" writes it as a new model
 file (a versioned name when the file exists; never the model in use). This file only wires widgets
 to those library calls.
@@ -30,7 +32,7 @@ import viser
 from goatlab.eval.metrics import nearest_distances
 from goatlab.fit.batch import ScanEntry, discover_scans
 from goatlab.fit.fit_dir import FitSource, find_fit_dirs
-from goatlab.fit.optimise import FitParams
+from goatlab.fit.optimise import FitParams, loss_curve
 from goatlab.fit.quality import REGISTRATION_BANDS
 from goatlab.fit.register import GroundTruth, Registration, Scan, register_scan
 from goatlab.io.landmarks import read_landmark_file
@@ -43,8 +45,7 @@ from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, save_model
 from goatlab.model.model_file import model_output_path
-from goatlab.ui.annotate import SCAN_COLOR
-from goatlab.ui.common import colored_mesh_glb, guarded, look_at_box, notify, serve_forever, start_server
+from goatlab.ui.common import SCAN_COLOR, colored_mesh_glb, guarded, look_at_box, notify, serve_forever, start_server
 from goatlab.ui.overlays import color_bar, color_bar_legend, error_colors, measurement_table, padded_box
 
 FIT_COLOR = (60, 150, 230)
@@ -145,7 +146,7 @@ class StudioApp:
                     scan_path = gui.add_text("Scan file", "", hint="any scan: Register fits the files named here")
                     landmarks_path = gui.add_text("Landmarks", "", hint="a .landmarks.json or MeshLab .pp file")
                     load = gui.add_button("Load", icon=viser.Icon.FOLDER_OPEN, hint="show the scan and its landmarks")
-            with gui.add_folder("Registration"):
+            with gui.add_folder("Registration") as registration:
                 register = gui.add_button("Register", icon=viser.Icon.PLAYER_PLAY)
                 stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_STOP, disabled=True)
                 progress = gui.add_progress_bar(0.0)
@@ -180,6 +181,8 @@ class StudioApp:
                         stage_inputs, result, show_scan, heat, heat_top, legend, accept, space_tab, space_status,
                         component, sd, shape_measures, save_path)  # fmt: skip
         self._plot: viser.GuiUplotHandle | None = None
+        self._registration_folder = registration
+        self._loss_plot: viser.GuiUplotHandle | None = None
 
         view.on_update(safe(lambda _: self.show_view(view.value)))
         scan.on_update(safe(lambda _: self._syncing or self.select(scan.options.index(scan.value))))
@@ -361,6 +364,7 @@ class StudioApp:
         self.gui.show_scan.value = False  # the heat map shows
         self.gui.stage_status.content = self._stage_line(None, 0) + f" (done in {reg.timings_s['total']:.1f} s)"
         self.show_fit()
+        self._show_loss(reg)
         m, q = reg.metrics, reg.quality
         reasons = "; ".join(q["reasons"])
         truth = f", against the truth {m['gt_chamfer']:.2f} mm" if "gt_chamfer" in m else ""
@@ -373,6 +377,24 @@ class StudioApp:
         )
         self.gui.accept.disabled = False
         self.gui.messages.content = "Registered: look at the heat map, then Accept (or change the stages and retry)."
+
+    def _show_loss(self, reg: Registration) -> None:
+        """Plot the loss of every iteration of a finished registration (log scale), under the stages' line."""
+        x, loss, starts = loss_curve(reg.stages)
+        if self._loss_plot is not None:
+            self._loss_plot.remove()
+            self._loss_plot = None
+        if len(x) < 2:
+            return
+        where = ", ".join(f"{name} {first}" for name, first in starts.items())
+        with self._registration_folder:
+            self._loss_plot = self.server.gui.add_uplot(
+                (x, loss),
+                ({"label": "iteration"}, {"label": "loss", "stroke": "#3060c0", "width": 1.5}),
+                title=f"loss per iteration; stages start at {where}", aspect=1.6,
+                order=self.gui.stage_status.order + 0.5,
+                scales={"x": {"time": False}, "y": {"distr": 3}},
+            )  # fmt: skip
 
     def _show_live(self, vertices: np.ndarray) -> None:
         """The goat as the registration has it now (one mesh, its vertices replaced)."""

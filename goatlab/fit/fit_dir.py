@@ -4,7 +4,11 @@ A fit folder holds::
 
     fit.json   {"format": "goatlab.fit/1", "betas": [K], "pose": [[3] x J], "transl": [3], "scale": s,
                 "metrics": {...}, "timings_s": {...}, "measurements": {goatlab.measurements/1} | null,
-                "quality": {...}, "source": {"scan": path, "goat_id": str | null, "frame_id": str | null}}
+                "quality": {...}, "source": {"scan": path, "goat_id": str | null, "frame_id": str | null},
+                "stages": [{<a stage, goatlab.fit.stages>, "run": {"iterations": n, "converged": bool,
+                            "seconds": s, "loss": last, "terms": {term: last weighted value},
+                            "history": [loss of each iteration]}}]}
+               ("stages" is optional: fits written before it have none)
     posed.ply  the fitted mesh in the input's frame, metres
     rest.ply   the same goat returned to the standing rest pose (inverse LBS), on the model's topology,
                metres, in the model's canonical frame (+X to the head, +Z up)
@@ -61,6 +65,7 @@ class FitResult:
     timings_s: dict[str, float] = dataclasses.field(default_factory=dict)  # seconds per stage
     measurements: Measurements | None = None  # of rest.ply, millimetres
     quality: dict[str, Any] = dataclasses.field(default_factory=dict)  # flags and figures of merit
+    stages: list[dict[str, Any]] | None = None  # the stages run, each with its "run" (None: not recorded)
 
     def to_json_dict(self) -> dict[str, Any]:
         """The ``fit.json`` content."""
@@ -75,6 +80,7 @@ class FitResult:
             "measurements": None if self.measurements is None else _plain(self.measurements.to_json_dict()),
             "quality": _plain(self.quality),
             "source": dataclasses.asdict(self.source),
+            **({} if self.stages is None else {"stages": _plain(self.stages)}),
         }
 
     @classmethod
@@ -98,6 +104,9 @@ class FitResult:
         for key in ("metrics", "timings_s", "quality"):
             if not isinstance(data.get(key, {}), dict):
                 raise GoatlabInputError(f"{source}: {key!r} must be an object")
+        stages = data.get("stages")
+        if stages is not None and not (isinstance(stages, list) and all(isinstance(s, dict) for s in stages)):
+            raise GoatlabInputError(f"{source}: 'stages' must be a list of stage objects")
         scale = data["scale"]
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
             raise GoatlabInputError(f"{source}: 'scale' must be a positive number, got {scale!r}")
@@ -112,6 +121,7 @@ class FitResult:
             timings_s=dict(data.get("timings_s", {})),
             measurements=None if m is None else Measurements.from_json_dict(m, f"{source}: measurements"),
             quality=dict(data.get("quality", {})),
+            stages=None if stages is None else [dict(s) for s in stages],
         )
 
 

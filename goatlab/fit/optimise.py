@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,10 +18,13 @@ from scipy.spatial.transform import Rotation
 from torch import Tensor
 
 from goatlab.fit.rigid import Similarity
-from goatlab.fit.stages import Stage
+from goatlab.fit.stages import PARAMETERS, Stage
 from goatlab.model.goat_model import GoatModel, GoatOutput
 
 UNIT = 0.01  # metres: every squared residual is divided by UNIT^2 (see goatlab.fit.stages)
+# The FitParams field that holds each stage parameter (goatlab.fit.stages.PARAMETERS): the scale is
+# optimised as its log.
+FIELD_OF_PARAMETER = {p: "log_scale" if p == "scale" else p for p in PARAMETERS}
 
 
 @dataclasses.dataclass
@@ -57,8 +60,9 @@ class FitParams:
         return p
 
     def tensors(self) -> dict[str, Tensor]:
-        return {"orient": self.orient, "pose": self.pose, "transl": self.transl, "scale": self.log_scale,
-                "betas": self.betas, "displacements": self.displacements}  # fmt: skip
+        """The leaf tensors by field name (``log_scale`` holds the log of the scale; a stage frees it
+        as ``scale``, see :data:`FIELD_OF_PARAMETER`)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     def full_pose(self) -> Tensor:
         """(1, J, 3) axis-angle pose, the root first."""
@@ -75,19 +79,20 @@ class FitParams:
         return FitParams(**{f.name: getattr(self, f.name).detach().clone() for f in dataclasses.fields(self)})
 
     def to_json(self) -> dict:
-        """Parameters of ``fit.json``: betas, pose (J, 3), translation, scale (see
-        :meth:`goatlab.fit.result.ModelFit.fit_result`)."""
+        """Parameters of ``fit.json`` under its names: betas, pose (J, 3), transl, scale (the scale itself,
+        not its log; see :meth:`goatlab.fit.result.ModelFit.fit_result`)."""
         return {
             "betas": self.betas[0].tolist(),
             "pose": self.full_pose()[0].tolist(),
-            "translation": self.transl[0].tolist(),
+            "transl": self.transl[0].tolist(),
             "scale": float(self.scale()[0, 0]),
         }
 
 
 @dataclasses.dataclass
 class StageLog:
-    """What one stage did: iterations run, final weighted terms, seconds, whether it converged."""
+    """What one stage did: iterations run, whether it converged, seconds, the last iteration's loss and
+    weighted terms, the loss of every iteration, and the stage itself (None where unknown)."""
 
     name: str
     iterations: int
@@ -95,6 +100,32 @@ class StageLog:
     seconds: float
     loss: float
     terms: dict[str, float]
+    history: list[float] = dataclasses.field(default_factory=list)  # weighted loss per iteration, 1 first
+    stage: Stage | None = None
+
+    def summary(self) -> dict:
+        """The log without the history and the stage (``fit.json``'s ``quality["stages"]`` entries)."""
+        return {"name": self.name, "iterations": self.iterations, "converged": self.converged,
+                "seconds": self.seconds, "loss": self.loss, "terms": dict(self.terms)}  # fmt: skip
+
+    def to_json(self) -> dict:
+        """The stage (:meth:`goatlab.fit.stages.Stage.to_json`) with what it did under ``"run"``:
+        ``fit.json``'s ``stages`` entries."""
+        stage = self.stage.to_json() if self.stage is not None else {"name": self.name}
+        run = {k: v for k, v in self.summary().items() if k != "name"}
+        return {**stage, "run": {**run, "history": list(self.history)}}
+
+
+def loss_curve(logs: Sequence[StageLog]) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """The loss of a fit's iterations end to end, for a plot: iteration numbers (1, 2, ... over all
+    stages), the loss of each (floored at 1e-12, positive for a log axis), and each stage's first
+    iteration number."""
+    starts, n = {}, 0
+    for log in logs:
+        starts[log.name] = n + 1
+        n += len(log.history)
+    loss = np.array([v for log in logs for v in log.history], dtype=np.float64)
+    return np.arange(1, n + 1, dtype=np.float64), np.maximum(loss, 1e-12), starts
 
 
 TermsFn = Callable[[Any, FitParams, Stage, bool], dict[str, Tensor]]
@@ -113,6 +144,12 @@ def run_stage(
 ) -> StageLog:  # fmt: skip
     """Optimise the stage's free parameters in place.
 
+    The stopping rule: at most ``stage.max_iters`` iterations; it stops earlier (``converged``) at the
+    iteration where the loss has failed to beat its best so far by ``stage.tol`` (relative) for
+    ``stage.patience`` iterations in a row. Iterations that refresh the correspondences (the first and
+    every ``stage.match_every``-th after it) are not judged: the loss jumps when the pairs change.
+    The loss of an iteration is that of the parameters it starts from (before its step).
+
     Args:
         forward: ``(params, stage) -> model output`` (:func:`full_forward`, or a vertex subset's).
         terms_fn: ``(output, params, stage, refresh) -> {term: unweighted loss}``; ``refresh`` asks it to
@@ -122,13 +159,16 @@ def run_stage(
     """
     t0 = time.perf_counter()
     leaves = params.tensors()
+    free = {FIELD_OF_PARAMETER[name] for name in stage.free}
     for name, t in leaves.items():
-        t.requires_grad_(name in stage.free)
-    groups = [{"params": [leaves[name]], "lr": stage.lr * stage.lr_scale.get(name, 1.0)} for name in stage.free]
+        t.requires_grad_(name in free)
+    groups = [{"params": [leaves[FIELD_OF_PARAMETER[name]]], "lr": stage.lr * stage.lr_scale.get(name, 1.0)}
+              for name in stage.free]  # fmt: skip
     opt = torch.optim.Adam(groups, lr=stage.lr)
     best, since_best, it, converged = float("inf"), 0, 0, False
     terms: dict[str, Tensor] = {}
     loss = torch.zeros(())
+    history: list[float] = []
     for it in range(1, stage.max_iters + 1):
         opt.zero_grad(set_to_none=True)
         out = forward(params, stage)
@@ -139,6 +179,7 @@ def run_stage(
         if callback is not None and it % callback_every == 0:
             callback(stage.name, it, params)
         value = float(loss.detach())
+        history.append(value)
         if (it - 1) % stage.match_every == 0:
             continue  # the loss jumps when correspondences change; judge convergence between refreshes
         if value < best * (1 - stage.tol):
@@ -151,4 +192,4 @@ def run_stage(
     for t in leaves.values():
         t.requires_grad_(False)
     return StageLog(stage.name, it, converged, time.perf_counter() - t0, float(loss.detach()),
-                    {k: float(stage.weight(k) * v.detach()) for k, v in terms.items()})  # fmt: skip
+                    {k: float(stage.weight(k) * v.detach()) for k, v in terms.items()}, history, stage)  # fmt: skip

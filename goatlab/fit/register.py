@@ -31,7 +31,7 @@ from goatlab.fit.priors import CollisionModel, Priors
 from goatlab.fit.quality import REGISTRATION_BANDS, grade
 from goatlab.fit.result import ModelFit
 from goatlab.fit.rigid import Similarity, umeyama
-from goatlab.fit.stages import REGISTRATION_STAGES, Stage
+from goatlab.fit.stages import REGISTRATION_STAGES, Stage, check_part_names
 from goatlab.io.errors import GoatlabInputError, naming
 from goatlab.io.jsonfile import read_json
 from goatlab.io.landmarks import LandmarkSet, read_landmark_file
@@ -195,14 +195,16 @@ def register_scan(
         scan: the fused scan (:meth:`Scan.from_geometry`), metres.
         landmarks: its clicked landmarks; at least 4 placed, unsure ones count half, occluded none.
         model: the goat model (its shape space decides how far the betas reach).
-        stages: the coarse-to-fine schedule.
+        stages: the coarse-to-fine schedule (a stage file's: :func:`goatlab.fit.stages.read_stage_file`).
         callback: ``(stage, iteration, params)`` for a live view.
         ground_truth: the truth when the scan is synthetic (adds ``gt_*`` metrics).
 
     Raises:
-        GoatlabInputError: too few landmarks, landmarks not on this scan, implausible size.
+        GoatlabInputError: too few landmarks, landmarks not on this scan, implausible size, a stage's
+            part stiffness for a part the model lacks.
     """
     t0 = time.perf_counter()
+    check_part_names(stages, model.data.part_names)
     targets, weights = landmark_targets(landmarks, model.landmark_names, scan.source)
     gap = scan.tree.query(targets[weights > 0], workers=1)[0]
     if np.median(gap) > MAX_LANDMARK_GAP:
@@ -303,14 +305,16 @@ def register_files(
     goat_id: str | None = None,
     frame_id: str | None = None,
     units: str | None = None,
+    stages: Sequence[Stage] = REGISTRATION_STAGES,
 ) -> Registration:
     """Register a scan file with its landmark file and write the fit folder.
 
     A synthetic scan's ``gt/`` folder beside it adds ground-truth metrics. ``model`` is a loaded
-    model, a model file, or None for the shipped one.
+    model, a model file, or None for the shipped one; ``stages`` the schedule (``fit.json`` records it).
     """
     if not isinstance(model, GoatModel):
         model = GoatModel.load(model)
+    check_part_names(stages, model.data.part_names)  # here, not in naming() below: not the landmarks' fault
     scan_path = Path(scan_path)
     geometry = load_scan(scan_path, units)
     check_goat_sized(geometry.vertices if isinstance(geometry, trimesh.Trimesh) else geometry, scan_path, units)
@@ -318,7 +322,7 @@ def register_files(
     truth = GroundTruth.from_dir(scan_path.parent / "gt")
     landmarks = read_landmark_file(landmarks_path)
     with naming(landmarks_path):  # too few landmarks, landmarks of another scan: the file is the user's to fix
-        reg = register_scan(scan, landmarks, model, ground_truth=truth)
+        reg = register_scan(scan, landmarks, model, stages, ground_truth=truth)
     reg.write(out_dir, FitSource(str(scan_path), goat_id, frame_id))
     return reg
 
@@ -330,12 +334,12 @@ def _cached_model(path: str | None) -> GoatModel:
 
 def register_job(
     out_dir: Path, scan: str, landmarks: str, model: str | None = None, goat_id: str | None = None,
-    frame_id: str | None = None,
+    frame_id: str | None = None, stages: Sequence[Stage] = REGISTRATION_STAGES,
 ) -> dict:  # fmt: skip
     """One job of a batch (:func:`goatlab.fit.batch.run_batch`): register and write into ``out_dir``.
 
     Returns the metrics, quality flag and seconds (small, picklable). A worker loads each model once.
     """
     with torch_threads(1):  # one scan per core: a batch parallelises over scans
-        reg = register_files(scan, landmarks, out_dir, _cached_model(model), goat_id, frame_id)
+        reg = register_files(scan, landmarks, out_dir, _cached_model(model), goat_id, frame_id, stages=stages)
     return {"metrics": reg.metrics, "quality": reg.quality["flag"], "seconds": reg.timings_s["total"]}

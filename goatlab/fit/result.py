@@ -39,12 +39,13 @@ class ModelFit:
         return {}
 
     def fit_result(self, source: FitSource) -> FitResult:
-        """The ``fit.json`` content; the stage log goes under ``quality["stages"]``."""
+        """The ``fit.json`` content; a summary of each stage's run goes under ``quality["stages"]``, the
+        stages themselves with their loss histories under ``stages`` (:meth:`StageLog.to_json`)."""
         p = self.params.to_json()
-        log = [dataclasses.asdict(s) for s in self.stages]
-        quality = {**self.quality, **self.extra_quality(), "stages": log}
-        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["translation"]), p["scale"],
-                         source, self.metrics, self.timings_s, self.measurements, quality)  # fmt: skip
+        quality = {**self.quality, **self.extra_quality(), "stages": [s.summary() for s in self.stages]}
+        return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["transl"]), p["scale"],
+                         source, self.metrics, self.timings_s, self.measurements, quality,
+                         [s.to_json() for s in self.stages])  # fmt: skip
 
     def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
         """Write the fit folder of :mod:`goatlab.fit.fit_dir` (``fit.json`` last); with a ``std``,

@@ -350,6 +350,27 @@ TRACK_STAGE = Stage("track", ("orient", "transl", "scale", "pose", "betas"), {**
 HEADINGS_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)  # tried about the points' main axis
 
 
+def single_view_stages(stages: Sequence[Stage], source: str = "stages") -> tuple[tuple[Stage, ...], Stage]:
+    """The cold stages and the tracking stage that a stage file gives a :class:`FrameFitter`.
+
+    A stage named ``track`` (:data:`TRACK_STAGE`'s name) replaces the tracking stage; the others, in
+    their order, replace the cold stages (:data:`RGBD_STAGES`; the first is tried from each of
+    :data:`HEADINGS_DEG`). What the file does not give keeps its default: a file of a ``track`` stage
+    alone changes tracking only, a file without one keeps :data:`TRACK_STAGE`.
+
+    Raises:
+        GoatlabInputError: naming ``source``: one cold stage only (a cold fit needs a placing stage
+            and at least one after it; a one-stage fit would read as a tracking step).
+    """
+    track = next((s for s in stages if s.name == TRACK_STAGE.name), TRACK_STAGE)
+    cold = tuple(s for s in stages if s.name != TRACK_STAGE.name) or RGBD_STAGES
+    if len(cold) < 2:
+        raise GoatlabInputError(f"{source}: one cold stage ({cold[0].name!r}); a single-view fit needs two at least "
+                                f"(the first places the goat from {len(HEADINGS_DEG)} headings), or none to keep "
+                                f"the default ones ({', '.join(s.name for s in RGBD_STAGES)})")  # fmt: skip
+    return cold, track
+
+
 def initial_params(model: GoatModel, obs: Observation, heading_deg: float) -> FitParams:
     """The mean goat standing on the ground plane, turned ``heading_deg`` from the points' main
     horizontal axis (the cold fit tries :data:`HEADINGS_DEG` and keeps the best), its body centre

@@ -5,20 +5,44 @@ Term weights are dimensionless: every squared residual is divided by (1 cm)^2 be
 so a weight of 1 on a term means "1 cm of that residual costs 1". The scale parameter's two priors are
 ``scale_to_umeyama`` (the log scale against the landmarks' similarity, registration) and
 ``scale_to_one`` (against 1: size belongs to the shape space, single view).
+
+A stage file (``goatlab register --stages``, ``goatlab fit-rgbd --stages``) holds stages as JSON::
+
+    {"format": "goatlab.stages/1",
+     "stages": [{"name": "pose", "free": ["orient", "transl", "scale", "pose", "betas"],
+                 "weights": {"landmark": 0.3, "scan_to_model": 1.0, ...}, "lr": 0.01, "max_iters": 200, ...}]}
+
+each stage with the fields of :class:`Stage` (``name``, ``free`` and ``weights`` required, the others
+default as there); :func:`read_stage_file` refuses anything else with one line naming the file.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from goatlab.io.atomic import atomic_write_text
+from goatlab.io.errors import GoatlabInputError
+from goatlab.io.jsonfile import check_format, read_json_format
 
 PARAMETERS = ("orient", "transl", "scale", "pose", "betas", "displacements")
-TERMS = (
-    "landmark", "scan_to_model", "model_to_scan", "scale_to_umeyama", "collision", "pose_limits", "pose_l2",
-    "shape", "laplacian", "edge", "normal",
-    # single view
-    "depth", "model_to_depth", "depth_normal", "silhouette", "coverage", "keypoints", "ground", "scale_to_one",
+PRIOR_TERMS = ("collision", "pose_limits", "pose_l2", "shape")  # both fits have these
+REGISTRATION_TERMS = (
+    "landmark", "scan_to_model", "model_to_scan", "scale_to_umeyama", *PRIOR_TERMS, "laplacian", "edge", "normal",
 )  # fmt: skip
+SINGLE_VIEW_TERMS = (
+    "depth", "model_to_depth", "depth_normal", "silhouette", "coverage", "keypoints", "ground", "scale_to_one",
+    *PRIOR_TERMS,
+)  # fmt: skip
+TERMS = (*REGISTRATION_TERMS, *(t for t in SINGLE_VIEW_TERMS if t not in PRIOR_TERMS))
+SINGLE_VIEW_PARAMETERS = tuple(p for p in PARAMETERS if p != "displacements")  # the subset fit has no displacements
+STAGES_FORMAT = "goatlab.stages/1"
+RESERVED_NAMES = ("setup", "metrics", "total")  # a fit's timings_s has these beside one entry per stage
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,10 +90,180 @@ class Stage:
         return float(self.weights.get(term, 0.0))
 
     def to_json(self) -> dict:
+        """The stage as a JSON object (every field; :meth:`from_json` reads it back)."""
         d = dataclasses.asdict(self)
+        d["free"] = list(self.free)
         d["weights"], d["part_stiffness"] = dict(self.weights), dict(self.part_stiffness)
         d["lr_scale"] = dict(self.lr_scale)
         return d
+
+    @classmethod
+    def from_json(
+        cls, data: Any, source: str = "stage", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS
+    ) -> Stage:
+        """A stage from :meth:`to_json`'s object; absent optional fields take their defaults.
+
+        Args:
+            source: names the stage in messages ("stages.json: stage 2").
+            terms: the terms the fit computes (:data:`REGISTRATION_TERMS`, :data:`SINGLE_VIEW_TERMS`).
+            parameters: the parameters it can free.
+
+        Raises:
+            GoatlabInputError: one line naming ``source`` and the stage: not an object, an unknown or
+                missing key, an unknown parameter or term, a value of the wrong type, a negative
+                weight, a step size, iteration count, patience, refresh interval, distance or kernel
+                scale that is not positive, a tolerance outside [0, 1).
+        """
+        if not isinstance(data, dict):
+            raise GoatlabInputError(f"{source}: a stage must be a JSON object, got {_kind(data)}")
+        name = data.get("name")
+        if not isinstance(name, str) or not name.strip():
+            raise GoatlabInputError(f"{source}: 'name' must be a non-empty string, got {_kind(name)}")
+        if name in RESERVED_NAMES:
+            raise GoatlabInputError(f"{source}: the stage name {name!r} is taken (a fit's timings has "
+                                    f"{', '.join(RESERVED_NAMES)}); choose another")  # fmt: skip
+        where = f"{source} {name!r}"
+        fields = [f.name for f in dataclasses.fields(cls)]
+        unknown = [k for k in data if k not in fields]
+        if unknown:
+            raise GoatlabInputError(f"{where}: unknown key {unknown[0]!r} (a stage has {', '.join(fields)})")
+        missing = [k for k in ("free", "weights") if k not in data]
+        if missing:
+            raise GoatlabInputError(f"{where}: lacks {' and '.join(repr(k) for k in missing)}")
+        free = data["free"]
+        if not isinstance(free, list) or not free or not all(isinstance(p, str) for p in free):
+            raise GoatlabInputError(f"{where}: 'free' must be a non-empty list of parameter names "
+                                    f"({', '.join(parameters)}), got {_kind(free)}")  # fmt: skip
+        bad = [p for p in free if p not in parameters]
+        if bad:
+            raise GoatlabInputError(f"{where}: 'free' names {bad[0]!r}, not a parameter of this fit "
+                                    f"({', '.join(parameters)})")  # fmt: skip
+        if len(set(free)) < len(free):
+            raise GoatlabInputError(f"{where}: 'free' names a parameter twice")
+        kw: dict[str, Any] = {"name": name, "free": tuple(free)}
+        kw["weights"] = _number_map(data["weights"], "weights", "term", terms, where, positive=False)
+        kw["part_stiffness"] = _number_map(data.get("part_stiffness", {}), "part_stiffness", "part", None, where,
+                                           positive=False)  # fmt: skip
+        if "lr_scale" in data:
+            kw["lr_scale"] = _number_map(data["lr_scale"], "lr_scale", "parameter", parameters, where, positive=True)
+        for key in ("lr", "max_distance", "sigma"):
+            if key in data:
+                kw[key] = _number(data[key], key, where, positive=True)
+        if "tol" in data:
+            kw["tol"] = _number(data["tol"], "tol", where, positive=False)
+            if kw["tol"] >= 1:
+                raise GoatlabInputError(f"{where}: 'tol' (a relative improvement) must be below 1, got {kw['tol']!r}")
+        for key in ("max_iters", "patience", "match_every"):
+            if key in data:
+                kw[key] = _count(data[key], key, where, lowest=1)
+        if data.get("num_betas") is not None:
+            kw["num_betas"] = _count(data["num_betas"], "num_betas", where, lowest=0)
+        return cls(**kw)
+
+
+def _kind(value: Any) -> str:
+    """What a JSON value is, for a message."""
+    names = {list: "a list", dict: "an object", str: "a string", bool: "a boolean", type(None): "null"}
+    return names.get(type(value), repr(value))
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _number(value: Any, key: str, where: str, positive: bool) -> float:
+    """A finite number, positive (or not negative)."""
+    if not _is_number(value) or (value <= 0 if positive else value < 0):
+        want = "a positive number" if positive else "a number of at least 0"
+        raise GoatlabInputError(f"{where}: {key!r} must be {want}, got {_kind(value)}")
+    return float(value)
+
+
+def _count(value: Any, key: str, where: str, lowest: int) -> int:
+    """A whole number of at least ``lowest``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < lowest:
+        raise GoatlabInputError(f"{where}: {key!r} must be a whole number of at least {lowest}, got {_kind(value)}")
+    return value
+
+
+def _number_map(value: Any, key: str, what: str, known: Sequence[str] | None, where: str, positive: bool) -> dict:
+    """An object of numbers by name (names among ``known`` unless None)."""
+    if not isinstance(value, dict):
+        raise GoatlabInputError(f"{where}: {key!r} must be an object of numbers by {what} name, got {_kind(value)}")
+    for k, v in value.items():
+        if known is not None and k not in known:
+            raise GoatlabInputError(f"{where}: {key!r} names {k!r}, not a {what} of this fit ({', '.join(known)})")
+        _number(v, f"{key}.{k}", where, positive)
+    return {k: float(v) for k, v in value.items()}
+
+
+def check_part_names(stages: Sequence[Stage], part_names: Sequence[str], source: str = "stages") -> None:
+    """Refuse stages whose ``part_stiffness`` names a part the model lacks.
+
+    Raises:
+        GoatlabInputError: naming ``source``, the stage and the part.
+    """
+    known = [str(n) for n in part_names]
+    for stage in stages:
+        bad = [n for n in stage.part_stiffness if n not in known]
+        if bad:
+            raise GoatlabInputError(f"{source}: stage {stage.name!r}: part_stiffness names {bad[0]!r}, not a part "
+                                    f"of the model ({', '.join(known)})")  # fmt: skip
+
+
+def stages_from_json(
+    data: Any, source: str = "stages", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS
+) -> tuple[Stage, ...]:
+    """The stages of a stage file's content (:data:`STAGES_FORMAT`).
+
+    Raises:
+        GoatlabInputError: naming ``source``: another format, unknown keys, no stages, two stages of
+            one name, or a bad stage (:meth:`Stage.from_json`).
+    """
+    data = check_format(data, STAGES_FORMAT, source)
+    unknown = [k for k in data if k not in ("format", "stages", "description")]
+    if unknown:
+        raise GoatlabInputError(f"{source}: unknown key {unknown[0]!r} (a stage file has format, stages, description)")
+    entries = data.get("stages")
+    if not isinstance(entries, list) or not entries:
+        raise GoatlabInputError(f"{source}: 'stages' must be a non-empty list of stages, got {_kind(entries)}")
+    stages = tuple(Stage.from_json(e, f"{source}: stage {i + 1}", terms, parameters) for i, e in enumerate(entries))
+    names = [s.name for s in stages]
+    twice = next((n for n in names if names.count(n) > 1), None)
+    if twice is not None:
+        raise GoatlabInputError(f"{source}: two stages are named {twice!r} (the fit's timings and log go by name)")
+    return stages
+
+
+def stages_to_json(stages: Sequence[Stage], description: str | None = None) -> dict:
+    """A stage file's content (:func:`stages_from_json` reads it back)."""
+    data: dict[str, Any] = {"format": STAGES_FORMAT}
+    if description is not None:
+        data["description"] = description
+    data["stages"] = [s.to_json() for s in stages]
+    return data
+
+
+def read_stage_file(
+    path: str | os.PathLike, terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS
+) -> tuple[Stage, ...]:
+    """The stages of a stage file (see the module's docstring).
+
+    Args:
+        terms, parameters: what the fit that will run them computes and can free (a registration's:
+            :data:`REGISTRATION_TERMS`; a single view's: :data:`SINGLE_VIEW_TERMS`,
+            :data:`SINGLE_VIEW_PARAMETERS`).
+
+    Raises:
+        GoatlabInputError: one line naming the file (see :func:`stages_from_json`; also a missing or
+            unreadable file, invalid JSON).
+    """
+    return stages_from_json(read_json_format(path, STAGES_FORMAT), str(path), terms, parameters)
+
+
+def write_stage_file(path: str | os.PathLike, stages: Sequence[Stage], description: str | None = None) -> Path:
+    """Write a stage file atomically (an existing one is kept as ``<stem>.prev.json``); returns the path."""
+    return atomic_write_text(path, json.dumps(stages_to_json(stages, description), indent=1) + "\n")
 
 
 # Registration to a fused scan, coarse to fine. The paper's loss weights are the starting

@@ -72,3 +72,15 @@ def check_output_folder(path: str | os.PathLike, empty: bool = False) -> Path:
     else:
         _check_creatable(p)
     return p
+
+
+def remove_empty_folders(root: str | os.PathLike) -> None:
+    """Remove ``root`` and the folders under it that hold no file (after work that wrote nothing)."""
+    r = Path(root)
+    if not r.is_dir():
+        return
+    for folder in sorted((p for p in r.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    if not any(r.iterdir()):
+        r.rmdir()

@@ -241,26 +241,19 @@ def test_a_fault_every_frame_repeats_stops_the_stream(tmp_path, capsys) -> None:
 
 
 def test_a_failed_fit_is_refused_and_leaves_nothing_unless_kept(tmp_path, capsys) -> None:
-    """A frame of a flat wall 1.5 m away, with a floor: nothing goat-like fits it well."""
+    """A frame of a flat wall 2 m away, with the mask of a goat that is not there: no goat fits it."""
     import cv2
-
-    from goatlab.capture.cameras import read_intrinsics
 
     frame = tmp_path / "wall"
     frame.mkdir()
-    k = read_intrinsics(VIEW / "intrinsics.json")
-    (frame / "intrinsics.json").write_bytes((VIEW / "intrinsics.json").read_bytes())
-    (frame / "color.png").write_bytes((VIEW / "color.png").read_bytes())
+    for name in ("intrinsics.json", "color.png", "mask.png"):
+        (frame / name).write_bytes((VIEW / name).read_bytes())
     depth = cv2.imread(str(VIEW / "depth.png"), cv2.IMREAD_UNCHANGED)
-    rows = np.arange(k.height)[:, None] * np.ones(k.width)[None]
-    box = (rows > k.height * 0.25) & (rows < k.height * 0.6)
-    box &= (np.arange(k.width)[None] > k.width * 0.3) & (np.arange(k.width)[None] < k.width * 0.7)
-    depth[box] = np.minimum(depth[box], 1500)  # a goat-sized flat board standing in the corridor
-    cv2.imwrite(str(frame / "depth.png"), depth)
+    cv2.imwrite(str(frame / "depth.png"), np.full_like(depth, 2000))
     code = main(["fit-rgbd", str(frame), "--out", str(tmp_path / "fit")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "wall" in err[0], err
     assert not (tmp_path / "fit").exists()
-    if "the fit failed" in err[0]:
-        assert main(["fit-rgbd", str(frame), "--out", str(tmp_path / "fit"), "--keep-failed"]) == 2
-        assert (tmp_path / "fit" / "fit.json").is_file()
+    assert "the fit failed" in err[0]
+    assert main(["fit-rgbd", str(frame), "--out", str(tmp_path / "fit"), "--keep-failed"]) == 2  # kept for inspection
+    assert (tmp_path / "fit" / "fit.json").is_file()

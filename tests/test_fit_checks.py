@@ -4,6 +4,7 @@ the other tests do not run (demo, pictures, template --help, register of a datas
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -17,6 +18,7 @@ from goatlab.fit.losses import Pairs
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.quality import FRAME_BANDS, REGISTRATION_BANDS, Band, grade
 from goatlab.fit.rgbd import MODEL_ERROR_MM, FrameFitter
+from goatlab.fit.stages import REGISTRATION_STAGES, write_stage_file
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel
 
@@ -116,14 +118,17 @@ def test_register_a_dataset_through_the_command(tmp_path, capsys) -> None:
     shutil.copy(FRAME / "scan.landmarks.json", data / "doe.landmarks.json")
     shutil.copy(FRAME / "scan.ply", data / "unlabelled.ply")  # no landmarks: skipped, and listed
     fits = tmp_path / "fits"
-    assert main(["register", str(data), "--out", str(fits), "--workers", "1", "--json"]) == 0
+    short = [dataclasses.replace(s, max_iters=5) for s in REGISTRATION_STAGES]  # the command, not the fit, on trial
+    write_stage_file(tmp_path / "short.json", short)
+    batch = ["--workers", "1", "--stages", str(tmp_path / "short.json"), "--json"]
+    assert main(["register", str(data), "--out", str(fits), *batch]) == 0
     out, err = capsys.readouterr()
     summary = json.loads(out)
     assert summary["done"] == 1 and summary["failed"] == [] and err == ""
     assert summary["no_landmarks"] == [str(data / "unlabelled.ply")]
     fit = json.loads((fits / "doe" / "fit.json").read_text())
-    assert fit["quality"]["flag"] in ("good", "poor") and fit["source"]["scan"].endswith("doe.ply")
+    assert fit["source"]["scan"].endswith("doe.ply") and [len(s["run"]["history"]) for s in fit["stages"]] == [5] * 4
     # Again: the finished fit is kept, not redone.
-    assert main(["register", str(data), "--out", str(fits), "--workers", "1", "--json"]) == 0
+    assert main(["register", str(data), "--out", str(fits), *batch]) == 0
     out = capsys.readouterr().out
     assert json.loads(out)["skipped"] == 1

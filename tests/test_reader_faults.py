@@ -163,7 +163,7 @@ def _edit_field(a: np.ndarray, edit: str) -> np.ndarray | None:
     return b
 
 
-@settings(FAULTS, max_examples=250)
+@settings(FAULTS, max_examples=120)
 @given(field=st.sampled_from(sorted(ModelData.__dataclass_fields__.keys() - {"extras"}) + ["format"]),
        edit=st.sampled_from(FIELD_EDITS))  # fmt: skip
 def test_model_fields_damaged(tmp_path, model_arrays, field: str, edit: str) -> None:

@@ -212,10 +212,8 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
         stages = _read_stages(args.stages, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, args.model)
         cold, track = single_view_stages(stages, args.stages)
     torch.set_num_threads(1)
-    if args.keypoints and args.detector:
-        raise GoatlabInputError("give --keypoints (one frame's file) or --detector, not both")
+    detector = keypoint_finder(args.keypoints, args.detector, args.source)  # refuses both at once
     check_output_folder(args.out)
-    detector = keypoint_finder(args.keypoints, args.detector, args.source)
     fitter = FrameFitter(GoatModel.load(args.model), cold, track)
     with open_source(args.source, fitter.model.data) as source:
         frames = ((f.name, f.frame) for f in source)

@@ -394,8 +394,7 @@ def main(
     """
     goat = GoatModel.load(model)  # a bad model file or source is refused here, not in the browser
     opener = source_opener(source, goat.data, frames, seed)
-    frame_folder = None if source is None or camera_device(source) is not None else source
-    finder = keypoint_finder(keypoints, detector, frame_folder)
+    finder = keypoint_finder(keypoints, detector, source)  # a frame folder's own keypoints.json, if any
     torch.set_num_threads(1)  # one fit at a time; the other core draws and serves
     server = start_server(host, port, "goatlab live")
     app = LiveApp(server, opener, FrameFitter(goat), window, playing=not paused, keypoints=finder)

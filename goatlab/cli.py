@@ -127,11 +127,13 @@ def cmd_template(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components")
 
 
-def _read_stages(path: str, terms: Sequence[str], parameters: Sequence[str], model: str | None) -> tuple:
+def _read_stages(
+    path: str, terms: Sequence[str], parameters: Sequence[str], model: str | None, solvers: Sequence[str] = ("adam",),
+) -> tuple:  # fmt: skip
     """The stages of a ``--stages`` file, checked before any work (part names against the model's)."""
     from goatlab.fit.stages import check_part_names, read_stage_file
 
-    stages = read_stage_file(path, terms, parameters)
+    stages = read_stage_file(path, terms, parameters, solvers)
     if any(s.part_stiffness for s in stages):
         check_part_names(stages, _model_data(model).part_names, path)
     return stages
@@ -221,12 +223,12 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
     from goatlab.fit.keypoints2d import keypoint_finder
     from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, FrameFitter, single_view_stages
     from goatlab.fit.sequence import fit_source
-    from goatlab.fit.stages import SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS
+    from goatlab.fit.stages import SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, SOLVERS
     from goatlab.model import GoatModel
 
     cold, track = RGBD_STAGES, TRACK_STAGE
     if args.stages:
-        stages = _read_stages(args.stages, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, args.model)
+        stages = _read_stages(args.stages, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, args.model, SOLVERS)
         cold, track = single_view_stages(stages, args.stages)
     torch.set_num_threads(1)
     detector = keypoint_finder(args.keypoints, args.detector, args.source)  # refuses both at once

@@ -63,6 +63,7 @@ BACKGROUND_M = 0.05  # an observation this far behind a vertex shows background 
 HOOVES = ("fore_hoof_l", "fore_hoof_r", "hind_hoof_l", "hind_hoof_r")
 SOLE_M = 0.006  # vertices this close to a hoof's lowest point in the rest pose form its sole
 SUPPORT_M = 0.015  # a hoof's sole this close to the lowest sole's height bears weight (is drawn to the floor)
+GROUND_SIGMA = 0.03  # metres: the robust kernel's scale of a supporting sole's height
 
 
 @dataclasses.dataclass
@@ -360,7 +361,7 @@ class FrameTerms:
             soles = torch.stack([h[ids].min() for ids in self.soles])  # each hoof's lowest point
             # Only the hooves the goat stands on are drawn to the floor: a walking goat lifts one or two.
             support = soles.detach() <= soles.detach().min() + SUPPORT_M
-            drawn = geman_mcclure(soles[support] ** 2, 0.03).mean()
+            drawn = geman_mcclure(soles[support] ** 2, GROUND_SIGMA).mean()
             terms["ground"] = ((torch.relu(-h) ** 2).mean() + drawn) / UNIT**2
         if w("scale_to_one"):  # size belongs to the shape space; the scale only helps the first placement
             terms["scale_to_one"] = (params.log_scale**2).sum() / UNIT**2
@@ -416,11 +417,15 @@ RGBD_STAGES: tuple[Stage, ...] = (
     Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
 )  # fmt: skip
+TRACK_ITERS = 1
 # Tracking frees the pose alone: the shape (betas, scale) stays the cold fit's, so the measurements of
 # a tracked frame need no measuring (FrameFitter.track_step), and the joint shape fit over the
-# sequence's keyframes (goatlab.fit.joint) refines it.
+# sequence's keyframes (goatlab.fit.joint) refines it. The pose is solved by Gauss-Newton
+# (goatlab.fit.gauss_newton): measured on the shipped walk, one step gave a mean chamfer of 4.8 mm in
+# 24 ms where Adam's ten iterations (lr 0.008) gave 5.9 mm in 93 ms.
 TRACK_STAGE = Stage("track", ("orient", "transl", "pose"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
-                    lr=0.008, max_iters=10, patience=4, match_every=5, max_distance=0.08, sigma=0.02)  # fmt: skip
+                    max_iters=TRACK_ITERS, match_every=1, max_distance=0.08, sigma=0.02,
+                    solver="gauss_newton")  # fmt: skip
 TRACK_SUBSET_VERTICES = SUBSET_VERTICES  # measured: 800 vertices were ~20 % faster a step and tracked 1 mm worse
 # Recovery of a lost track (FrameFitter.recover): the last good pose turned by each of these about
 # the floor's normal, placed by position and heading alone.
@@ -430,6 +435,18 @@ RECOVER_STAGE = Stage("recover", ("orient", "transl"), {**FRAME_DATA_WEIGHTS, "p
 
 
 HEADINGS_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)  # the placement's search, about the main axis
+
+
+def run_frame_stage(
+    goat: SubsetGoat, forward, params: FitParams, stage: Stage, terms: FrameTerms, callback: Callback | None = None
+) -> StageLog:  # fmt: skip
+    """One stage of a single-view fit on ``goat``'s subset, by the stage's solver (Adam:
+    :func:`goatlab.fit.optimise.run_stage`; Gauss-Newton: :func:`goatlab.fit.gauss_newton.run_gauss_newton`)."""
+    if stage.solver == "gauss_newton":
+        from goatlab.fit.gauss_newton import run_gauss_newton  # it builds on this module's terms
+
+        return run_gauss_newton(goat, forward, params, stage, terms, callback)
+    return run_stage(forward, params, stage, terms, callback)
 
 
 def single_view_stages(stages: Sequence[Stage], source: str = "stages") -> tuple[tuple[Stage, ...], Stage]:
@@ -674,7 +691,7 @@ class FrameFitter:
         timings[first.name] = placed.seconds
         terms.s2m = None
         for stage in rest:
-            logs.append(run_stage(self.forward, params, stage, terms, callback))
+            logs.append(run_frame_stage(self.goat, self.forward, params, stage, terms, callback))
             timings[stage.name] = logs[-1].seconds
         fit = self.result(obs, params, terms, logs, timings, quick, t0)
         fit.heading = placed.summary()
@@ -725,7 +742,7 @@ class FrameFitter:
         t0 = time.perf_counter()
         terms = FrameTerms(self.track_goat, obs)
         params = warm_start(last, obs, before)
-        log = run_stage(self.track_forward, params, self.track, terms, callback)
+        log = run_frame_stage(self.track_goat, self.track_forward, params, self.track, terms, callback)
         return self._keep_shape(last, (self.track,), lambda kept: self.result(
             obs, params, terms, [log], {self.track.name: log.seconds}, True, t0, measurements=kept))  # fmt: skip
 
@@ -742,10 +759,10 @@ class FrameFitter:
         for turn in RECOVER_TURNS_DEG:
             p = turned(start, obs.ground.normal, turn, self.track_goat)
             terms.s2m = None
-            tries.append((run_stage(self.track_forward, p, RECOVER_STAGE, terms, callback), p))
+            tries.append((run_frame_stage(self.track_goat, self.track_forward, p, RECOVER_STAGE, terms, callback), p))
         log, params = min(tries, key=lambda t: t[0].loss)
         terms.s2m = None
-        logs = [log, run_stage(self.track_forward, params, self.track, terms, callback)]
+        logs = [log, run_frame_stage(self.track_goat, self.track_forward, params, self.track, terms, callback)]
         timings = {RECOVER_STAGE.name: sum(t[0].seconds for t in tries), self.track.name: logs[1].seconds}
         return self._keep_shape(good, (RECOVER_STAGE, self.track), lambda kept: self.result(
             obs, params, terms, logs, timings, True, t0, measurements=kept))  # fmt: skip
@@ -778,7 +795,7 @@ class FrameFitter:
         def attempt(heading_deg: float, axis: np.ndarray | None) -> tuple[StageLog, FitParams, float]:
             p = initial_params(self.model, obs, heading_deg, axis)
             terms.s2m = None
-            return run_stage(self.forward, p, first, terms, callback), p, heading_deg
+            return run_frame_stage(self.goat, self.forward, p, first, terms, callback), p, heading_deg
 
         if self.search_headings:
             tries = [attempt(h, None) for h in HEADINGS_DEG]

@@ -42,6 +42,8 @@ SINGLE_VIEW_TERMS = (
 TERMS = (*REGISTRATION_TERMS, *(t for t in SINGLE_VIEW_TERMS if t not in PRIOR_TERMS))
 SINGLE_VIEW_PARAMETERS = tuple(p for p in PARAMETERS if p != "displacements")  # the subset fit has no displacements
 STAGES_FORMAT = "goatlab.stages/1"
+SOLVERS = ("adam", "gauss_newton")  # a stage's optimiser (Stage.solver)
+GAUSS_NEWTON_PARAMETERS = ("orient", "transl", "pose")  # what a gauss_newton stage may free (goatlab.fit.gauss_newton)
 RESERVED_NAMES = ("setup", "metrics", "total")  # a fit's timings_s has these beside one entry per stage
 
 
@@ -65,6 +67,9 @@ class Stage:
             normal terms are not scaled.
         lr_scale: multiplier of ``lr`` per parameter (betas are in standard deviations and must
             travel a few units in a stage, where a joint moves a few tenths of a radian).
+        solver: ``adam`` (first-order, any parameters; ``lr`` its step) or ``gauss_newton``
+            (Levenberg-Marquardt on the pose alone, :data:`GAUSS_NEWTON_PARAMETERS`, of a single-view
+            fit: :mod:`goatlab.fit.gauss_newton`; ``lr`` unused), a few iterations where Adam needs ten.
     """
 
     name: str
@@ -80,11 +85,16 @@ class Stage:
     num_betas: int | None = None
     part_stiffness: Mapping[str, float] = dataclasses.field(default_factory=dict)
     lr_scale: Mapping[str, float] = dataclasses.field(default_factory=lambda: {"betas": 5.0})
+    solver: str = "adam"
 
     def __post_init__(self) -> None:
         bad = [p for p in self.free if p not in PARAMETERS] + [t for t in self.weights if t not in TERMS]
         if bad:
             raise ValueError(f"stage {self.name!r}: unknown parameters or terms {bad}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"stage {self.name!r}: unknown solver {self.solver!r}")
+        if self.solver == "gauss_newton" and any(p not in GAUSS_NEWTON_PARAMETERS for p in self.free):
+            raise ValueError(f"stage {self.name!r}: a gauss_newton stage frees {', '.join(GAUSS_NEWTON_PARAMETERS)} only")
 
     def weight(self, term: str) -> float:
         return float(self.weights.get(term, 0.0))
@@ -99,20 +109,23 @@ class Stage:
 
     @classmethod
     def from_json(
-        cls, data: Any, source: str = "stage", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS
-    ) -> Stage:
+        cls, data: Any, source: str = "stage", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS,
+        solvers: Sequence[str] = ("adam",),
+    ) -> Stage:  # fmt: skip
         """A stage from :meth:`to_json`'s object; absent optional fields take their defaults.
 
         Args:
             source: names the stage in messages ("stages.json: stage 2").
             terms: the terms the fit computes (:data:`REGISTRATION_TERMS`, :data:`SINGLE_VIEW_TERMS`).
             parameters: the parameters it can free.
+            solvers: the solvers it runs (:data:`SOLVERS`: a single view's; a registration's: adam).
 
         Raises:
             GoatlabInputError: one line naming ``source`` and the stage: not an object, an unknown or
                 missing key, an unknown parameter or term, a value of the wrong type, a negative
                 weight, a step size, iteration count, patience, refresh interval, distance or kernel
-                scale that is not positive, a tolerance outside [0, 1).
+                scale that is not positive, a tolerance outside [0, 1), a solver the fit does not run
+                or a gauss_newton stage that frees more than the pose.
         """
         if not isinstance(data, dict):
             raise GoatlabInputError(f"{source}: a stage must be a JSON object, got {_kind(data)}")
@@ -158,6 +171,15 @@ class Stage:
                 kw[key] = _count(data[key], key, where, lowest=1)
         if data.get("num_betas") is not None:
             kw["num_betas"] = _count(data["num_betas"], "num_betas", where, lowest=0)
+        if "solver" in data:
+            if data["solver"] not in solvers:
+                raise GoatlabInputError(f"{where}: 'solver' must be {' or '.join(solvers)} in this fit, "
+                                        f"got {data['solver']!r}")  # fmt: skip
+            kw["solver"] = data["solver"]
+            bad = [p for p in free if p not in GAUSS_NEWTON_PARAMETERS]
+            if kw["solver"] == "gauss_newton" and bad:
+                raise GoatlabInputError(f"{where}: a gauss_newton stage frees {', '.join(GAUSS_NEWTON_PARAMETERS)} "
+                                        f"only, not {bad[0]!r}")  # fmt: skip
         return cls(**kw)
 
 
@@ -212,8 +234,9 @@ def check_part_names(stages: Sequence[Stage], part_names: Sequence[str], source:
 
 
 def stages_from_json(
-    data: Any, source: str = "stages", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS
-) -> tuple[Stage, ...]:
+    data: Any, source: str = "stages", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS,
+    solvers: Sequence[str] = ("adam",),
+) -> tuple[Stage, ...]:  # fmt: skip
     """The stages of a stage file's content (:data:`STAGES_FORMAT`).
 
     Raises:
@@ -227,7 +250,8 @@ def stages_from_json(
     entries = data.get("stages")
     if not isinstance(entries, list) or not entries:
         raise GoatlabInputError(f"{source}: 'stages' must be a non-empty list of stages, got {_kind(entries)}")
-    stages = tuple(Stage.from_json(e, f"{source}: stage {i + 1}", terms, parameters) for i, e in enumerate(entries))
+    stages = tuple(Stage.from_json(e, f"{source}: stage {i + 1}", terms, parameters, solvers)
+                   for i, e in enumerate(entries))  # fmt: skip
     names = [s.name for s in stages]
     twice = next((n for n in names if names.count(n) > 1), None)
     if twice is not None:
@@ -245,20 +269,22 @@ def stages_to_json(stages: Sequence[Stage], description: str | None = None) -> d
 
 
 def read_stage_file(
-    path: str | os.PathLike, terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS
-) -> tuple[Stage, ...]:
+    path: str | os.PathLike, terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS,
+    solvers: Sequence[str] = ("adam",),
+) -> tuple[Stage, ...]:  # fmt: skip
     """The stages of a stage file (see the module's docstring).
 
     Args:
         terms, parameters: what the fit that will run them computes and can free (a registration's:
             :data:`REGISTRATION_TERMS`; a single view's: :data:`SINGLE_VIEW_TERMS`,
             :data:`SINGLE_VIEW_PARAMETERS`).
+        solvers: the solvers it runs (a single view's: :data:`SOLVERS`).
 
     Raises:
         GoatlabInputError: one line naming the file (see :func:`stages_from_json`; also a missing or
             unreadable file, invalid JSON).
     """
-    return stages_from_json(read_json_format(path, STAGES_FORMAT), str(path), terms, parameters)
+    return stages_from_json(read_json_format(path, STAGES_FORMAT), str(path), terms, parameters, solvers)
 
 
 def write_stage_file(path: str | os.PathLike, stages: Sequence[Stage], description: str | None = None) -> Path:

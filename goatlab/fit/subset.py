@@ -25,12 +25,15 @@ from goatlab.model.goat_model import GoatModel
 
 @dataclasses.dataclass
 class SubsetOutput:
-    """Posed subset (metres, output frame): vertices, normals, joints, landmarks."""
+    """Posed subset (metres, output frame): vertices, normals, joints, landmarks; and what the
+    skinning started from, for a Gauss-Newton step's Jacobians (:mod:`goatlab.fit.gauss_newton`)."""
 
     vertices: Tensor  # (B, n, 3)
     normals: Tensor  # (B, n, 3) unit
     joints: Tensor  # (B, J, 3)
     landmarks: Tensor  # (B, L, 3)
+    rest: Tensor | None = None  # (B, n, 3) the shaped rest-pose vertices, before scale and translation
+    transforms: Tensor | None = None  # (B, J, 4, 4) the skinning transforms (of rest-pose points)
 
 
 class SubsetGoat:
@@ -64,7 +67,7 @@ class SubsetGoat:
     def __call__(self, betas: Tensor, pose: Tensor, transl: Tensor, scale: Tensor) -> SubsetOutput:
         """Like :meth:`GoatModel.forward` (betas (B, K'), pose (B, J, 3), transl (B, 3), scale (B, 1))."""
         k = betas.shape[1]
-        verts, joints, _, rel = L.lbs(
+        verts, joints, rest, rel = L.lbs(
             betas, pose, self.v_template, self.shapedirs[:, :, :k], (self.j_template, self.j_dirs[:, :, :k]),
             self.parents, self.weights, self.posedirs,
         )  # fmt: skip
@@ -73,7 +76,7 @@ class SubsetGoat:
         t = transl.reshape(-1, 1, 3)
         verts, joints = verts * s + t, joints * s + t
         landmarks = L.vertices2landmarks(verts, self.landmark_faces, self.landmark_index, self.landmark_bary)
-        return SubsetOutput(verts, normals, joints, landmarks)
+        return SubsetOutput(verts, normals, joints, landmarks, rest, rel)
 
 
 def spread_vertices(model: GoatModel, count: int, seed: int = 0) -> np.ndarray:

@@ -90,7 +90,7 @@ def test_stage_files_choose_the_solver(tmp_path):
     assert stage.solver == "gauss_newton"
     assert Stage.from_json(stage.to_json(), "s", SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, SOLVERS) == stage
     with pytest.raises(GoatlabInputError, match=r"s.json: stage 1 'track': 'solver' must be adam in this fit"):
-        read_stage_file(path, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS)  # a registration runs Adam alone
+        read_stage_file(path, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, ("adam",))  # as a registration reads it
     bad = write_stages(tmp_path / "b.json", {**good, "solver": "newton"})
     with pytest.raises(GoatlabInputError, match=r"b.json.*'solver' must be adam or gauss_newton.*'newton'"):
         read_stage_file(bad, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, SOLVERS)

@@ -147,6 +147,8 @@ def observe(frame: RGBDFrame, keypoints: Keypoints2D | None = None) -> Observati
 
 TRACK_WINDOW_M = 0.12  # tracking keeps pixels this close in depth to the last fit's surface
 TRACK_MARGIN_PX = 12  # ... and this close to its outline
+WINDOW_VERTEX_STEP = 4  # the last fit's vertices (7 mm apart) that draw its window: about 3 px apart at 2.5 m
+OPEN_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
 def observe_tracked(frame: RGBDFrame, last: RGBDFit, keypoints: Keypoints2D | None = None) -> Observation:
@@ -161,18 +163,21 @@ def observe_tracked(frame: RGBDFrame, last: RGBDFit, keypoints: Keypoints2D | No
     The observation covers a window of the frame around the last fit (:func:`tracking_window`), its
     intrinsics' principal point moved to match: the image work scales with the goat, not the sensor.
     """
-    frame, keypoints = tracking_window(frame, last.posed_vertices, keypoints)
+    # Every WINDOW_VERTEX_STEP-th vertex is enough for the window and the z-buffers spread by the margin.
+    surface = last.posed_vertices[::WINDOW_VERTEX_STEP]
+    frame, keypoints = tracking_window(frame, surface, keypoints)
     k = frame.intrinsics
     h, w = frame.depth.shape
     size = 2 * TRACK_MARGIN_PX + 1
-    znear = ndimage.minimum_filter(zbuffer(k, last.posed_vertices, (h, w)), size=size)
-    zfar = ndimage.maximum_filter(zbuffer(k, last.posed_vertices, (h, w), far=True), size=size)
+    znear = ndimage.minimum_filter(zbuffer(k, surface, (h, w)), size=size)
+    zfar = ndimage.maximum_filter(zbuffer(k, surface, (h, w), far=True), size=size)
     depth = frame.depth_m
     xyz = k.unproject(np.nan_to_num(depth, nan=0.0))
     with np.errstate(invalid="ignore"):
         mask = (depth > znear - TRACK_WINDOW_M) & (depth < zfar + TRACK_WINDOW_M)
         mask &= last.ground.height(xyz) > 0.02
-    mask = ndimage.binary_opening(mask, iterations=1)
+    # cv2's opening: a tenth of scipy's time (2 ms) for the same 3 x 3 cross
+    mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, OPEN_CROSS).astype(bool)
     return observation(frame, mask, last.ground, keypoints, xyz)
 
 
@@ -993,15 +998,20 @@ def frame_metrics(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> dic
     return out
 
 
+QUICK_POINTS = 3000  # quick_frame_metrics's sample of the observed points
+
+
 def quick_frame_metrics(
     obs: Observation, posed: np.ndarray, normals: np.ndarray, obs_tree: cKDTree
 ) -> dict[str, float]:
     """:func:`frame_metrics` from vertex KD-trees, without the IoU; for tracking. An observed point's
     distance to the surface is taken to its nearest vertex's tangent plane (to the vertex itself it
-    would read a few millimetres high, the vertices lying about 7 mm apart). ``normals``: (N, 3) of
-    ``posed``, unit."""
-    _, nearest = cKDTree(posed).query(obs.points, workers=1)
-    s2m = np.abs(((obs.points - posed[nearest]) * normals[nearest]).sum(axis=1))
+    would read a few millimetres high, the vertices lying about 7 mm apart), its mean over an even
+    subsample of at most :data:`QUICK_POINTS` of the points (the query of every point took 8 ms of a
+    tracked frame's 60-80). ``normals``: (N, 3) of ``posed``, unit."""
+    points = obs.points[:: max(1, -(-len(obs.points) // QUICK_POINTS))]
+    _, nearest = cKDTree(posed).query(points, workers=1)
+    s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
     vis = visible_vertices(obs, posed, normals)
     m2s = obs_tree.query(posed[vis], workers=1)[0] if vis.any() else np.array([np.inf])
     out = {"scan_to_mesh": float(s2m.mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}

@@ -110,7 +110,7 @@ class Stage:
     @classmethod
     def from_json(
         cls, data: Any, source: str = "stage", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS,
-        solvers: Sequence[str] = ("adam",),
+        solvers: Sequence[str] = SOLVERS,
     ) -> Stage:  # fmt: skip
         """A stage from :meth:`to_json`'s object; absent optional fields take their defaults.
 
@@ -118,7 +118,7 @@ class Stage:
             source: names the stage in messages ("stages.json: stage 2").
             terms: the terms the fit computes (:data:`REGISTRATION_TERMS`, :data:`SINGLE_VIEW_TERMS`).
             parameters: the parameters it can free.
-            solvers: the solvers it runs (:data:`SOLVERS`: a single view's; a registration's: adam).
+            solvers: the solvers it runs (a registration's: adam; a single view's: :data:`SOLVERS`).
 
         Raises:
             GoatlabInputError: one line naming ``source`` and the stage: not an object, an unknown or
@@ -235,7 +235,7 @@ def check_part_names(stages: Sequence[Stage], part_names: Sequence[str], source:
 
 def stages_from_json(
     data: Any, source: str = "stages", terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS,
-    solvers: Sequence[str] = ("adam",),
+    solvers: Sequence[str] = SOLVERS,
 ) -> tuple[Stage, ...]:  # fmt: skip
     """The stages of a stage file's content (:data:`STAGES_FORMAT`).
 
@@ -270,7 +270,7 @@ def stages_to_json(stages: Sequence[Stage], description: str | None = None) -> d
 
 def read_stage_file(
     path: str | os.PathLike, terms: Sequence[str] = TERMS, parameters: Sequence[str] = PARAMETERS,
-    solvers: Sequence[str] = ("adam",),
+    solvers: Sequence[str] = SOLVERS,
 ) -> tuple[Stage, ...]:  # fmt: skip
     """The stages of a stage file (see the module's docstring).
 
@@ -278,7 +278,7 @@ def read_stage_file(
         terms, parameters: what the fit that will run them computes and can free (a registration's:
             :data:`REGISTRATION_TERMS`; a single view's: :data:`SINGLE_VIEW_TERMS`,
             :data:`SINGLE_VIEW_PARAMETERS`).
-        solvers: the solvers it runs (a single view's: :data:`SOLVERS`).
+        solvers: the solvers it runs (a registration's: adam; a single view's: :data:`SOLVERS`).
 
     Raises:
         GoatlabInputError: one line naming the file (see :func:`stages_from_json`; also a missing or

@@ -155,6 +155,18 @@ def ground_curvature(vertices: np.ndarray, terms: FrameTerms, weight: float) -> 
     return ids, c[:, None, None] * nn
 
 
+def projection_jacobian(x: np.ndarray, terms: FrameTerms) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 2) pixels of camera points ``x`` (m, 3) as :meth:`FrameTerms.project` gives them, and
+    their (m, 2, 3) Jacobian d pixel / d point."""
+    f = terms.f.double().numpy()
+    z = np.maximum(x[:, 2], 0.1)
+    uv = x[:, :2] / z[:, None] * f + terms.c.double().numpy()
+    duv = np.zeros((len(x), 2, 3))
+    duv[:, 0, 0], duv[:, 1, 1] = f[0] / z, f[1] / z
+    duv[:, 0, 2], duv[:, 1, 2] = -f[0] * x[:, 0] / z**2, -f[1] * x[:, 1] / z**2
+    return uv, duv
+
+
 def coverage_curvature(vertices: np.ndarray, terms: FrameTerms, sigma: float, weight: float
                        ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Vertex ids and (m, 3, 3) curvature of the outline term (``coverage``): the rim vertices that
@@ -162,21 +174,14 @@ def coverage_curvature(vertices: np.ndarray, terms: FrameTerms, sigma: float, we
     cp = terms.contour_pairs
     if cp is None:
         return np.zeros(0, int), np.zeros((0, 3, 3))
-    f = terms.f.double().numpy()
-    x = vertices[cp.vertex]
-    z = np.maximum(x[:, 2], 0.1)
-    uv = x[:, :2] / z[:, None] * f + terms.c.double().numpy()
+    f_mean = float(terms.f.mean())
+    uv, duv = projection_jacobian(vertices[cp.vertex], terms)
     outward, depth = cp.outward.double().numpy(), cp.depth.double().numpy()
     beyond = ((cp.pixel.double().numpy() - uv) * outward).sum(axis=1)
     active = beyond > 0
-    f_mean = float(f.mean())
     r = beyond * depth / f_mean
-    # d uv / d x (2, 3) per pair, then d r / d x = -(depth / f) outward . d uv / d x
-    duv = np.zeros((len(x), 2, 3))
-    duv[:, 0, 0], duv[:, 1, 1] = f[0] / z, f[1] / z
-    duv[:, 0, 2], duv[:, 1, 2] = -f[0] * x[:, 0] / z**2, -f[1] * x[:, 1] / z**2
-    dr = -(depth / f_mean)[:, None] * np.einsum("pa,pab->pb", outward, duv)
-    c = 2 * weight * robust_weight(r**2, sigma) / (len(x) * UNIT**2)
+    dr = -(depth / f_mean)[:, None] * np.einsum("pa,pab->pb", outward, duv)  # d r / d x
+    c = 2 * weight * robust_weight(r**2, sigma) / (len(uv) * UNIT**2)
     keep = np.flatnonzero(active)
     return cp.vertex[keep], c[keep, None, None] * dr[keep, :, None] * dr[keep, None, :]
 
@@ -189,10 +194,8 @@ def silhouette_curvature(vertices: np.ndarray, terms: FrameTerms, weight: float)
     ids = np.flatnonzero(bg > 0)
     if not len(ids):
         return ids, np.zeros((0, 3, 3))
-    f = terms.f.double().numpy()
     x = vertices[ids]
-    z = np.maximum(x[:, 2], 0.1)
-    uv = x[:, :2] / z[:, None] * f + terms.c.double().numpy()
+    uv, duv = projection_jacobian(x, terms)
     image = terms.outside[0, 0].double().numpy()
     h, w = image.shape
     u0, v0 = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
@@ -206,10 +209,8 @@ def silhouette_curvature(vertices: np.ndarray, terms: FrameTerms, weight: float)
     d00, d10, d01, d11 = at(0, 0), at(1, 0), at(0, 1), at(1, 1)
     dist = (d00 * (1 - fu) + d10 * fu) * (1 - fv) + (d01 * (1 - fu) + d11 * fu) * fv
     grad_uv = np.stack([(d10 - d00) * (1 - fv) + (d11 - d01) * fv, (d01 - d00) * (1 - fu) + (d11 - d10) * fu], 1)
-    f_mean = float(f.mean())
-    duv = np.zeros((len(x), 2, 3))
-    duv[:, 0, 0], duv[:, 1, 1] = f[0] / z, f[1] / z
-    duv[:, 0, 2], duv[:, 1, 2] = -f[0] * x[:, 0] / z**2, -f[1] * x[:, 1] / z**2
+    f_mean = float(terms.f.mean())
+    z = np.maximum(x[:, 2], 0.1)
     dr = (z / f_mean)[:, None] * np.einsum("pa,pab->pb", grad_uv, duv)
     dr[:, 2] += dist / f_mean
     c = 2 * weight * bg[ids] / (max(bg.sum(), 1.0) * UNIT**2)
@@ -242,7 +243,7 @@ def collision_curvature(goat: SubsetGoat, out: SubsetOutput, ids: np.ndarray, pa
     """(3 + 3J, 3 + 3J) Gauss-Newton matrix of the collision term: each vertex inside a capsule
     pushed out of it, the capsule's two joints moving with the step too."""
     col = terms.priors.collision
-    vid, cap, per = col._entries()
+    vid, cap, per = col.entries()
     vertices = out.vertices[0].detach().double().numpy()
     joints = out.joints[0].detach().double().numpy()
     v = vertices[vid]

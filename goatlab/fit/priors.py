@@ -153,7 +153,7 @@ class CollisionModel:
         per (vertex group, capsule group) pair, the penetrations summed over its vertices and capsules
         and divided by its vertex count; summed over the pairs, averaged over the batch. Every pair in
         one batched gather (a live tracking step pays per operation, not per vertex)."""
-        vid, cap, per_vertex = self._entries()
+        vid, cap, per_vertex = self.entries()
         v = vertices[:, vid]  # (B, E, 3), one entry per (vertex, capsule) of a colliding pair
         pa, pb = joints[:, self.bone_a[cap]], joints[:, self.bone_b[cap]]
         ab = pb - pa
@@ -163,7 +163,7 @@ class CollisionModel:
         weight = torch.as_tensor(per_vertex, dtype=vertices.dtype)
         return ((torch.relu(rad - d) ** 2) * weight).sum(dim=1).mean()
 
-    def _entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(E,) vertex ids, capsule ids and weights (1 / the pair's vertex count) of every (vertex,
         capsule) combination of :attr:`pairs`."""
         vid, cap, weight = [], [], []

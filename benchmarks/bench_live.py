@@ -22,8 +22,11 @@ the sample walk and one synthetic walk, each played back and forth for ``--app-s
 keeps moving in view) at ``--fps`` (30), as a sensor streams them, and it prints how many frames it
 fitted and dropped (the first, cold fit included: the sensor streams on through it).
 
+Last, the cold one-frame command's wall time (``bench_cold.py``'s first section, ``--cold-repeats``
+fresh processes).
+
 Run:
-    .venv/bin/python benchmarks/bench_live.py [--walks 4] [--cold-every 10] [--no-app]
+    .venv/bin/python benchmarks/bench_live.py [--walks 4] [--cold-every 10] [--no-app] [--cold-repeats 3]
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ from goatlab.synth.herd import sample_herd
 from goatlab.synth.single_view import single_view_cases
 
 sys.path.insert(0, str(Path(__file__).parent))
+from bench_cold import FRAME, cold_command  # noqa: E402
 from common import machine_line  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "sequence"
@@ -232,6 +236,7 @@ def main() -> None:
     ap.add_argument("--fps", type=float, default=30.0, help="the sensor rate the live app is fed at")
     ap.add_argument("--app-seconds", type=float, default=20.0, help="seconds of sensor stream the live app is fed")
     ap.add_argument("--no-app", action="store_true", help="leave out the live app's dropped frames")
+    ap.add_argument("--cold-repeats", type=int, default=3, help="runs of the cold one-frame command (0: none)")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as the live app: one fit at a time, the other core draws and serves
     print(machine_line())
@@ -249,6 +254,8 @@ def main() -> None:
         if walks:
             live_app_drops(fitter, f"a synthetic walk back and forth, {count} frames",
                            back_and_forth([(n, f) for n, f, _ in walks[0]], count), args.fps)  # fmt: skip
+    if args.cold_repeats:
+        cold_command(FRAME, args.cold_repeats)  # bench_cold.py has its split and the placement's agreement
 
 
 if __name__ == "__main__":

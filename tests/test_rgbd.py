@@ -147,9 +147,9 @@ def test_tracking_warm_starts_and_stays_on_the_goat(cases, fitter, tracked):
     agg = aggregate_measurements([o.fit for o in outcomes])
     assert agg.frames_used == 4
     assert abs(agg.values["body_length"] - cases[0].gt_measurements.body_length) < 40.0
-    # Against the slow (cold) fit of the same frame: measured on frame 3, the tracked surface 6.2 mm
-    # from the truth against the cold fit's 4.4, its measures (the first frame's shape, kept) within
-    # 2.1 mm of the cold fit's.
+    # Against the slow (cold) fit of the same frame: measured on frame 3 (one Gauss-Newton step a
+    # frame), the tracked surface 5.9 mm from the truth against the cold fit's 4.7, its measures (the
+    # first frame's shape, kept) within 3.4 mm of the cold fit's.
     slow = fitter.fit(observe(cases[3].frame))
     assert true_chamfer(outcomes[3].fit, cases[3]) < true_chamfer(slow, cases[3]) + 3.0
     for key in MEASUREMENT_KEYS:

@@ -435,6 +435,10 @@ TRACK_SUBSET_VERTICES = SUBSET_VERTICES  # measured: 800 vertices were ~20 % fas
 # Recovery of a lost track (FrameFitter.recover): the last good pose turned by each of these about
 # the floor's normal, placed by position and heading alone.
 RECOVER_TURNS_DEG = (0.0, 30.0, -30.0)
+# ... the turns tried only when the unturned pose's recovery loss is over this: on the benchmark's
+# synthetic walks the unturned pose won all 8 recoveries with a loss of 1.7-7.8, the turned ones
+# reached 19.6-35.8.
+RECOVER_LOSS_SUSPECT = 12.0
 RECOVER_STAGE = Stage("recover", ("orient", "transl"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
                       lr=0.02, max_iters=15, patience=5, match_every=5, max_distance=0.25, sigma=0.05)  # fmt: skip
 
@@ -753,10 +757,11 @@ class FrameFitter:
 
     def recover(self, obs: Observation, good: RGBDFit, callback: Callback | None = None) -> RGBDFit:
         """Re-place a goat that tracking lost, from its last good fit ``good``: that pose moved to this
-        frame's points and turned by each of :data:`RECOVER_TURNS_DEG` about the floor's normal goes
-        through :data:`RECOVER_STAGE` (position and heading alone: the shape and pose are known), the
-        least loss is kept and the tracking stage finishes it. A few tenths of a second, where a cold
-        fit's eight headings take seconds. The shape is left as it was unless the tracking stage frees it."""
+        frame's points goes through :data:`RECOVER_STAGE` (position and heading alone: the shape and
+        pose are known); when its loss is over :data:`RECOVER_LOSS_SUSPECT`, the pose turned by each
+        other of :data:`RECOVER_TURNS_DEG` about the floor's normal does too, and the least loss is
+        kept; the tracking stage finishes it. A tenth of a second to a few tenths, where a cold fit
+        takes seconds. The shape is left as it was unless the tracking stage frees it."""
         t0 = time.perf_counter()
         terms = FrameTerms(self.track_goat, obs)
         start = warm_start(good, obs)
@@ -765,6 +770,8 @@ class FrameFitter:
             p = turned(start, obs.ground.normal, turn, self.track_goat)
             terms.s2m = None
             tries.append((run_frame_stage(self.track_goat, self.track_forward, p, RECOVER_STAGE, terms, callback), p))
+            if tries[0][0].loss < RECOVER_LOSS_SUSPECT:
+                break  # the last heading fits: no turn needed
         log, params = min(tries, key=lambda t: t[0].loss)
         terms.s2m = None
         logs = [log, run_frame_stage(self.track_goat, self.track_forward, params, self.track, terms, callback)]

@@ -27,6 +27,7 @@ that every retry refused: the curvature must cover every term whose gradient is 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 import numpy as np
@@ -238,29 +239,41 @@ def joint_jacobian(goat: SubsetGoat, out: SubsetOutput) -> np.ndarray:
     return skew_jacobian(anc[:, :, None] * (p[:, None, :] - p[None, :, :]))
 
 
-def collision_curvature(goat: SubsetGoat, out: SubsetOutput, ids: np.ndarray, params: FitParams,
-                        terms: FrameTerms, weight: float) -> np.ndarray:  # fmt: skip
-    """(3 + 3J, 3 + 3J) Gauss-Newton matrix of the collision term: each vertex inside a capsule
-    pushed out of it, the capsule's two joints moving with the step too."""
+@dataclasses.dataclass
+class Contacts:
+    """The collision term's active entries: vertices inside a capsule (the term's ``relu`` above 0)."""
+
+    vertex: np.ndarray  # (E,) subset vertex ids
+    outward: np.ndarray  # (E, 3) unit, from the capsule's axis to the vertex
+    along: np.ndarray  # (E,) where on the capsule's segment the nearest point lies, 0 (bone a) to 1 (b)
+    bone_a: np.ndarray  # (E,) the segment's joints
+    bone_b: np.ndarray
+    weight: np.ndarray  # (E,) the entry's weight in the term
+
+
+def contacts(out: SubsetOutput, terms: FrameTerms) -> Contacts:
+    """The vertices inside the priors' capsules at ``out`` (as :meth:`CollisionModel.loss` finds them)."""
     col = terms.priors.collision
     vid, cap, per = col.entries()
-    vertices = out.vertices[0].detach().double().numpy()
+    v = out.vertices[0].detach().double().numpy()[vid]
     joints = out.joints[0].detach().double().numpy()
-    v = vertices[vid]
     pa, pb = joints[col.bone_a[cap]], joints[col.bone_b[cap]]
     ab = pb - pa
     t = np.clip(((v - pa) * ab).sum(1) / np.maximum((ab**2).sum(1), 1e-12), 0, 1)
     off = v - (pa + t[:, None] * ab)
     d = np.linalg.norm(off, axis=1)
-    active = np.flatnonzero(col.radius[cap] > d)
-    if not len(active):
-        return 0.0
-    u = off[active] / np.maximum(d[active], 1e-12)[:, None]
-    jv = vertex_jacobian(goat, out, params, vid[active])
-    jj = joint_jacobian(goat, out)
-    ta = t[active, None, None]
-    jq = (1 - ta) * jj[col.bone_a[cap[active]]] + ta * jj[col.bone_b[cap[active]]]
-    rows = np.einsum("ea,eap->ep", u, jv - jq) * np.sqrt(2 * weight * per[active] / UNIT**2)[:, None]
+    on = np.flatnonzero(col.radius[cap] > d)
+    return Contacts(vid[on], off[on] / np.maximum(d[on], 1e-12)[:, None], t[on], col.bone_a[cap[on]],
+                    col.bone_b[cap[on]], per[on])  # fmt: skip
+
+
+def collision_curvature(c: Contacts, jac_v: np.ndarray, jac_j: np.ndarray, weight: float) -> np.ndarray:
+    """(3 + 3J, 3 + 3J) Gauss-Newton matrix of the collision term: each vertex inside a capsule pushed
+    out of it, the capsule's two joints moving with the step too. ``jac_v`` (E, 3, P): the contacts'
+    vertex Jacobians; ``jac_j`` (J, 3, P): the joints'."""
+    t = c.along[:, None, None]
+    jq = (1 - t) * jac_j[c.bone_a] + t * jac_j[c.bone_b]  # the capsule axis's nearest point
+    rows = np.einsum("ea,eap->ep", c.outward, jac_v - jq) * np.sqrt(2 * weight * c.weight / UNIT**2)[:, None]
     return rows.T @ rows
 
 
@@ -286,11 +299,15 @@ def curvature(
     for ids, h in parts:
         np.add.at(per_vertex, ids, h)
     used = np.flatnonzero(per_vertex.any(axis=(1, 2)))
-    jj = vertex_jacobian(goat, out, params, used)  # (m, 3, P)
+    touch = contacts(out, terms) if stage.weight("collision") else None
+    ids = used if touch is None else np.union1d(used, touch.vertex)
+    jac = vertex_jacobian(goat, out, params, ids)  # (m, 3, P), one for both
+    jj = jac[np.searchsorted(ids, used)]
     hj = per_vertex[used] @ jj
     big = jj.reshape(-1, jj.shape[2]).T @ hj.reshape(-1, jj.shape[2])
-    if stage.weight("collision"):
-        big += collision_curvature(goat, out, used, params, terms, stage.weight("collision"))
+    if touch is not None and len(touch.vertex):
+        big += collision_curvature(touch, jac[np.searchsorted(ids, touch.vertex)], joint_jacobian(goat, out),
+                                   stage.weight("collision"))  # fmt: skip
     # The pose priors, diagonal in the local axis-angles (non-root joints): the norm everywhere, the
     # limits where a joint is past one.
     theta = params.full_pose()[0].detach().double().numpy()

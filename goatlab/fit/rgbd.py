@@ -1017,7 +1017,9 @@ def quick_frame_metrics(
     subsample of at most :data:`QUICK_POINTS` of the points (the query of every point took 8 ms of a
     tracked frame's 60-80). ``normals``: (N, 3) of ``posed``, unit."""
     points = obs.points[:: max(1, -(-len(obs.points) // QUICK_POINTS))]
-    _, nearest = cKDTree(posed).query(points, workers=1)
+    # An unbalanced tree: built in half the time (1.9 against 3.6 ms for the 14,394 vertices), the
+    # same neighbours, queried once.
+    _, nearest = cKDTree(posed, balanced_tree=False, compact_nodes=False).query(points, workers=1)
     s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
     vis = visible_vertices(obs, posed, normals)
     m2s = obs_tree.query(posed[vis], workers=1)[0] if vis.any() else np.array([np.inf])

@@ -45,6 +45,10 @@ TANGENTIAL = 0.1  # goatlab.fit.losses.pair_loss's in-plane share
 DAMPING_START = 1e-3  # Levenberg-Marquardt damping, relative to the curvature's diagonal
 DAMPING_UP, DAMPING_DOWN = 10.0, 0.3
 MAX_TURN_RAD, MAX_MOVE_M = 0.15, 0.05  # a step longer than this (any joint, any axis) is shortened to it
+# A stage stops once its loss is under this: a fit within about 5 mm of the points (the shipped
+# walk's tracked frames end at 0.54-0.68 after one step; a goat that moved far ends its first step
+# at 2-10 and gains from more).
+SETTLED_LOSS = 1.0
 RETRIES = 4  # rejected steps (more damping each) before an iteration gives up
 
 
@@ -403,7 +407,7 @@ def run_gauss_newton(
         damping = max(damping * DAMPING_DOWN, 1e-9)
         if callback is not None:
             callback(stage.name, it, params)
-        if value - float(trial_loss) < stage.tol * value:
+        if value - float(trial_loss) < stage.tol * value or float(trial_loss) < SETTLED_LOSS:
             converged = True
             break
     return StageLog(stage.name, it, converged, time.perf_counter() - t0, float(loss.detach()),

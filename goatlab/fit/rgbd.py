@@ -422,12 +422,15 @@ RGBD_STAGES: tuple[Stage, ...] = (
     Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
 )  # fmt: skip
-TRACK_ITERS = 1
+TRACK_ITERS = 3
 # Tracking frees the pose alone: the shape (betas, scale) stays the cold fit's, so the measurements of
 # a tracked frame need no measuring (FrameFitter.track_step), and the joint shape fit over the
 # sequence's keyframes (goatlab.fit.joint) refines it. The pose is solved by Gauss-Newton
-# (goatlab.fit.gauss_newton): measured on the shipped walk, one step gave a mean chamfer of 4.8 mm in
-# 24 ms where Adam's ten iterations (lr 0.008) gave 5.9 mm in 93 ms.
+# (goatlab.fit.gauss_newton), up to TRACK_ITERS steps, stopping once the loss is settled
+# (gauss_newton.SETTLED_LOSS). Measured (benchmarks/bench_live.py): on the shipped walk one step
+# gave a chamfer of 4.8 mm in 22 ms where Adam's ten iterations gave 5.9 mm in 110 ms; on the
+# synthetic walks the steps after the first cut the error against the truth from 7.3 to 6.4 mm and
+# the recoveries from 6.7 to 0.8 per 100 frames.
 TRACK_STAGE = Stage("track", ("orient", "transl", "pose"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
                     max_iters=TRACK_ITERS, match_every=1, max_distance=0.08, sigma=0.02,
                     solver="gauss_newton")  # fmt: skip

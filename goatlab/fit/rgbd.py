@@ -228,13 +228,17 @@ def pixel_normals(xyz: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.nda
     h, w, _ = xyz.shape
     r = np.clip(rows, 1, h - 2)
     c = np.clip(cols, 1, w - 2)
-    dx = xyz[r, c + 1] - xyz[r, c - 1]
-    dy = xyz[r + 1, c] - xyz[r - 1, c]
-    n = np.cross(dx, dy)
+    flat, i = xyz.reshape(-1, 3), r * w + c  # flat indices and the cross product written out: a
+    dx = flat[i + 1] - flat[i - 1]  # third less time than 2-D indexing and np.cross (a tracked frame's)
+    dy = flat[i + w] - flat[i - w]
+    n = np.empty_like(dx)
+    n[:, 0] = dx[:, 1] * dy[:, 2] - dx[:, 2] * dy[:, 1]
+    n[:, 1] = dx[:, 2] * dy[:, 0] - dx[:, 0] * dy[:, 2]
+    n[:, 2] = dx[:, 0] * dy[:, 1] - dx[:, 1] * dy[:, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        n /= np.sqrt((n * n).sum(axis=1))[:, None]
     n[(rows != r) | (cols != c)] = np.nan
-    flip = (n * xyz[rows, cols]).sum(axis=1) > 0
+    flip = (n * flat[rows * w + cols]).sum(axis=1) > 0
     n[flip] *= -1
     return n
 
@@ -1008,7 +1012,12 @@ def frame_metrics(obs: Observation, posed: np.ndarray, faces: np.ndarray) -> dic
     return out
 
 
-QUICK_POINTS = 3000  # quick_frame_metrics's sample of the observed points
+QUICK_POINTS = 3000  # quick_frame_metrics's sample of the observed points and of the visible vertices
+
+
+def evenly(rows: np.ndarray, count: int) -> np.ndarray:
+    """Every k-th of ``rows`` (N, ...), the least k that leaves at most ``count``."""
+    return rows[:: max(1, -(-len(rows) // count))]
 
 
 def quick_frame_metrics(
@@ -1018,14 +1027,15 @@ def quick_frame_metrics(
     distance to the surface is taken to its nearest vertex's tangent plane (to the vertex itself it
     would read a few millimetres high, the vertices lying about 7 mm apart), its mean over an even
     subsample of at most :data:`QUICK_POINTS` of the points (the query of every point took 8 ms of a
-    tracked frame's 60-80). ``normals``: (N, 3) of ``posed``, unit."""
-    points = obs.points[:: max(1, -(-len(obs.points) // QUICK_POINTS))]
+    tracked frame's 60-80), and the visible vertices' distance to the points likewise over at most
+    :data:`QUICK_POINTS` of them. ``normals``: (N, 3) of ``posed``, unit."""
+    points = evenly(obs.points, QUICK_POINTS)
     # An unbalanced tree: built in half the time (1.9 against 3.6 ms for the 14,394 vertices), the
     # same neighbours, queried once.
     _, nearest = cKDTree(posed, balanced_tree=False, compact_nodes=False).query(points, workers=1)
     s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
     vis = visible_vertices(obs, posed, normals)
-    m2s = obs_tree.query(posed[vis], workers=1)[0] if vis.any() else np.array([np.inf])
+    m2s = obs_tree.query(evenly(posed[vis], QUICK_POINTS), workers=1)[0] if vis.any() else np.array([np.inf])
     out = {"scan_to_mesh": float(s2m.mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}
     out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
     out["visible_vertices"] = int(vis.sum())

@@ -4,8 +4,8 @@ A tracking step frees the pose alone (the root's rotation and translation, every
 the shape stays the cold fit's). Adam needed ten iterations to follow a walking goat, and an
 iteration costs about a thousand small tensor operations (PyTorch's per-operation overhead, not
 arithmetic, on a 2-core CPU). A Gauss-Newton step solves for all 126 pose parameters at once from
-the terms' curvature: on the shipped walk one step leaves a lower loss and chamfer than Adam's ten
-(``benchmarks/bench_live.py``).
+the terms' curvature: on the shipped walk one step leaves a lower loss and chamfer than Adam's ten,
+and a tracking step takes one to three (``goatlab.fit.rgbd.TRACK_STAGE``, ``benchmarks/bench_live.py``).
 
 The step is parametrised by small world-frame rotations: ``delta_j`` turns joint ``j``'s subtree
 about the joint's posed position (the root's: the whole goat about the pelvis), and ``delta_t``
@@ -30,14 +30,15 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 from threadpoolctl import ThreadpoolController
 
 from goatlab.fit.losses import Pairs
-from goatlab.fit.rgbd import GROUND_SIGMA, SUPPORT_M, FrameTerms
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog
+from goatlab.fit.rgbd import GROUND_SIGMA, SUPPORT_M, FrameTerms
 from goatlab.fit.stages import Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput
 

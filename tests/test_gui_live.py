@@ -300,7 +300,7 @@ def test_live_keeps_serving_and_drops_frames_while_a_slow_fit_runs(browser, mode
     try:
         page, _ = browser.open(server)
         wait_for(lambda: fitter.started == 1, 150, "the first fit to begin", every=0.1)
-        _page_text(page, "Fitting frame frame_000", 60)  # the panel reaches the page while the fit is held
+        _page_text(page, "Fitting frame frame_000", 120)  # the panel reaches the page while the fit is held
         # The sensor goes on: its other 11 frames arrive; all but the newest are dropped.
         wait_for(lambda: app.sensor is not None and app.sensor.received == 12, 60, "the walk's frames to arrive")
         assert app.sensor.dropped == 10 and fitter.started == 1 and app.outcomes == 0

@@ -426,7 +426,7 @@ RGBD_STAGES: tuple[Stage, ...] = (
     Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
 )  # fmt: skip
-TRACK_ITERS = 3
+TRACK_ITERS = 3  # Gauss-Newton steps a tracking step may take (TRACK_STAGE, below)
 # Tracking frees the pose alone: the shape (betas, scale) stays the cold fit's, so the measurements of
 # a tracked frame need no measuring (FrameFitter.track_step), and the joint shape fit over the
 # sequence's keyframes (goatlab.fit.joint) refines it. The pose is solved by Gauss-Newton

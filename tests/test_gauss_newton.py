@@ -97,3 +97,18 @@ def test_stage_files_choose_the_solver(tmp_path):
     shape = write_stages(tmp_path / "c.json", {**good, "free": ["pose", "betas"]})
     with pytest.raises(GoatlabInputError, match=r"c.json.*gauss_newton stage frees orient, transl, pose only.*'betas'"):
         read_stage_file(shape, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, SOLVERS)
+
+
+def test_blas_threads_is_scoped():
+    """The steps' BLAS thread count holds inside the block only (nothing leaks to the process)."""
+    from threadpoolctl import threadpool_info
+
+    from goatlab.threads import blas_threads
+
+    def counts() -> list[int]:
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    before = counts()
+    with blas_threads(1):
+        assert counts() and all(n == 1 for n in counts())
+    assert counts() == before

@@ -34,13 +34,13 @@ import time
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
-from threadpoolctl import ThreadpoolController
 
 from goatlab.fit.losses import Pairs
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog
 from goatlab.fit.rgbd import GROUND_SIGMA, SUPPORT_M, FrameTerms
 from goatlab.fit.stages import Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput
+from goatlab.threads import blas_threads
 
 POSE_PARAMETERS = ("orient", "transl", "pose")  # what a Gauss-Newton stage may free
 TANGENTIAL = 0.1  # goatlab.fit.losses.pair_loss's in-plane share
@@ -337,12 +337,6 @@ def step_gradient(params: FitParams, dtheta: np.ndarray) -> np.ndarray:
     return np.concatenate([params.transl.grad[0].double().numpy(), g_rot.ravel()])
 
 
-@functools.lru_cache(maxsize=1)
-def blas_threads() -> ThreadpoolController:
-    """The BLAS libraries numpy loaded (threadpoolctl), to run the steps' small products on one thread."""
-    return ThreadpoolController()
-
-
 def run_gauss_newton(
     goat: SubsetGoat, forward, params: FitParams, stage: Stage, terms_fn: FrameTerms,
     callback: Callback | None = None,
@@ -350,7 +344,7 @@ def run_gauss_newton(
     """:func:`gauss_newton_steps` with numpy's BLAS on one thread for the while: its products are
     small (126 parameters), and on a loaded 2-core machine OpenBLAS's threads made them 4x slower
     (the curvature's product 9.2 against 2.3 ms)."""
-    with blas_threads().limit(limits=1, user_api="blas"):
+    with blas_threads(1):
         return gauss_newton_steps(goat, forward, params, stage, terms_fn, callback)
 
 

@@ -113,6 +113,10 @@ class CollisionModel:
     group: np.ndarray  # (C,) index into groups
     vertex_ids: list[np.ndarray]  # per group, (n_g,) vertices of the group
     pairs: tuple[tuple[int, int], ...]  # (vertex group, capsule group)
+    # entries(), made once (a tracking step asks for them at every evaluation); a model with other
+    # vertex groups is a new one (dataclasses.replace), which makes its own
+    _entries: tuple[np.ndarray, np.ndarray, np.ndarray] | None = dataclasses.field(
+        default=None, init=False, repr=False, compare=False)
 
     @classmethod
     def build(
@@ -165,7 +169,9 @@ class CollisionModel:
 
     def entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(E,) vertex ids, capsule ids and weights (1 / the pair's vertex count) of every (vertex,
-        capsule) combination of :attr:`pairs`."""
+        capsule) combination of :attr:`pairs` (computed on the first call)."""
+        if self._entries is not None:
+            return self._entries
         vid, cap, weight = [], [], []
         for vg, cg in self.pairs:
             caps = np.flatnonzero(self.group == cg)
@@ -173,7 +179,9 @@ class CollisionModel:
             vid.append(np.repeat(ids, len(caps)))
             cap.append(np.tile(caps, len(ids)))
             weight.append(np.full(len(ids) * len(caps), 1.0 / max(len(ids), 1)))
-        return np.concatenate(vid).astype(np.int64), np.concatenate(cap).astype(np.int64), np.concatenate(weight)
+        self._entries = (np.concatenate(vid).astype(np.int64), np.concatenate(cap).astype(np.int64),
+                         np.concatenate(weight))  # fmt: skip
+        return self._entries
 
 
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

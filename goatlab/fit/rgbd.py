@@ -383,9 +383,8 @@ def subset_collisions(goat: SubsetGoat) -> CollisionModel:
     """The model's collision capsules with their vertex groups restricted to the subset (cached)."""
     full = CollisionModel.of_model(goat.model.data)
     local = {int(v): i for i, v in enumerate(goat.vertex_ids)}
-    full.vertex_ids = [np.array([local[int(v)] for v in ids if int(v) in local], dtype=np.int64)
-                       for ids in full.vertex_ids]  # fmt: skip
-    return full
+    return dataclasses.replace(full, vertex_ids=[np.array([local[int(v)] for v in ids if int(v) in local],
+                                                          dtype=np.int64) for ids in full.vertex_ids])  # fmt: skip
 
 
 @functools.lru_cache(maxsize=4)

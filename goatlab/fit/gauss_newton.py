@@ -35,15 +35,13 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from goatlab.fit.losses import Pairs
+from goatlab.fit.losses import TANGENTIAL, Pairs
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog
 from goatlab.fit.rgbd import GROUND_SIGMA, SUPPORT_M, FrameTerms
-from goatlab.fit.stages import Stage
+from goatlab.fit.stages import GAUSS_NEWTON_PARAMETERS, Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput
 from goatlab.threads import blas_threads
 
-POSE_PARAMETERS = ("orient", "transl", "pose")  # what a Gauss-Newton stage may free
-TANGENTIAL = 0.1  # goatlab.fit.losses.pair_loss's in-plane share
 DAMPING_START = 1e-3  # Levenberg-Marquardt damping, relative to the curvature's diagonal
 DAMPING_UP, DAMPING_DOWN = 10.0, 0.3
 MAX_TURN_RAD, MAX_MOVE_M = 0.15, 0.05  # a step longer than this (any joint, any axis) is shortened to it
@@ -352,7 +350,7 @@ def gauss_newton_steps(
     goat: SubsetGoat, forward, params: FitParams, stage: Stage, terms_fn: FrameTerms,
     callback: Callback | None = None,
 ) -> StageLog:  # fmt: skip
-    """Optimise the pose (``stage.free`` within :data:`POSE_PARAMETERS`) in place by Levenberg-Marquardt.
+    """Optimise the pose (``stage.free`` within :data:`goatlab.fit.stages.GAUSS_NEWTON_PARAMETERS`) in place by Levenberg-Marquardt.
 
     Each of ``stage.max_iters`` iterations refreshes the correspondences (every
     ``stage.match_every``-th), takes the loss's gradient and curvature, and steps; a step that does
@@ -361,9 +359,9 @@ def gauss_newton_steps(
     ``stage.tol`` (relative). The log's loss is that of the parameters left.
 
     Raises:
-        ValueError: the stage frees a parameter outside :data:`POSE_PARAMETERS`.
+        ValueError: the stage frees a parameter outside :data:`goatlab.fit.stages.GAUSS_NEWTON_PARAMETERS`.
     """
-    extra = [p for p in stage.free if p not in POSE_PARAMETERS]
+    extra = [p for p in stage.free if p not in GAUSS_NEWTON_PARAMETERS]
     if extra:
         raise ValueError(f"stage {stage.name!r}: a Gauss-Newton stage frees the pose alone, not {extra}")
     t0 = time.perf_counter()

@@ -72,7 +72,10 @@ def nearest_pairs(
     return keep, idx[keep]
 
 
-def pair_loss(vertices: Tensor, pairs: Pairs, sigma: float, tangential: float = 0.1) -> Tensor:
+TANGENTIAL = 0.1  # pair_loss's share of the in-plane offset
+
+
+def pair_loss(vertices: Tensor, pairs: Pairs, sigma: float, tangential: float = TANGENTIAL) -> Tensor:
     """Robust point-to-plane distance of matched pairs (model vertices (N, 3) gathered by ``pairs``).
 
     The residual is along the fixed normal, plus ``tangential`` times the in-plane offset so pairs

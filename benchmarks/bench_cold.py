@@ -192,7 +192,7 @@ def agreement(goats: int, seed: int, rows=ROWS) -> None:
         ht = heading_deg(model.data, np.asarray(gt.vertices), up) if gt is not None else float("nan")
         ta = true_chamfer(a.posed_vertices, a.faces, gt) if gt is not None else float("nan")
         tb = true_chamfer(b.posed_vertices, b.faces, gt) if gt is not None else float("nan")
-        diff = {k: abs(getattr(a.measurements, k) - getattr(b.measurements, k)) for k in MEASUREMENT_KEYS}
+        diff = {k: abs(v - b.measurements.as_dict()[k]) for k, v in a.measurements.as_dict().items()}
         worst = max(diff, key=diff.get)
         row = {"label": label, "method": a.heading["method"], "dh": angle_between(ha, hb), "ta": ta, "tb": tb,
                "ca": a.metrics["chamfer"], "cb": b.metrics["chamfer"], "diff": diff[worst], "worst": worst,

@@ -89,7 +89,7 @@ def accuracy(fit, truth: Truth) -> tuple[float, float, float]:
     if truth.mesh is not None:
         mesh = trimesh.Trimesh(fit.posed_vertices, fit.faces, process=False)
         true = 0.5 * (M.scan_to_mesh(truth.mesh, mesh) + M.mesh_to_scan(mesh, truth.mesh))
-    mae = float(np.mean([abs(getattr(fit.measurements, k) - truth.measurements[k]) for k in MEASUREMENT_KEYS]))
+    mae = float(np.mean([abs(v - truth.measurements[k]) for k, v in fit.measurements.as_dict().items()]))
     return fit.metrics["chamfer"], true, mae
 
 
@@ -159,7 +159,7 @@ def synthetic_walks(model: GoatModel, count: int, frames: int, seed: int) -> lis
     cases = single_view_cases(model.data, goats, ["walking"], frames, rng, ["side", "oblique"])
     walks = []
     for _, group in itertools.groupby(cases, key=lambda c: (c.goat_id, c.view)):
-        walks.append([(f"{i:03d}", c.frame, Truth({k: getattr(c.gt_measurements, k) for k in MEASUREMENT_KEYS}, c.gt_mesh))
+        walks.append([(f"{i:03d}", c.frame, Truth(c.gt_measurements.as_dict(), c.gt_mesh))
                       for i, c in enumerate(group)])  # fmt: skip
         if len(walks) == count:
             break

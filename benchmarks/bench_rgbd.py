@@ -95,8 +95,8 @@ def true_chamfer(posed: np.ndarray, faces: np.ndarray, gt: trimesh.Trimesh) -> f
 
 
 def sample(fit, case: SingleViewCase, values: dict[str, float] | None = None, std=None) -> Sample:
-    values = values or {k: getattr(fit.measurements, k) for k in MEASUREMENT_KEYS}
-    truth = {k: getattr(case.gt_measurements, k) for k in MEASUREMENT_KEYS}
+    values = values or fit.measurements.as_dict()
+    truth = case.gt_measurements.as_dict()
     return Sample({k: values[k] - truth[k] for k in MEASUREMENT_KEYS}, truth, dict(std or fit.std),
                   true_chamfer(fit.posed_vertices, fit.faces, case.gt_mesh), fit.quality["flag"])  # fmt: skip
 

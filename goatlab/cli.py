@@ -53,8 +53,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _print_measurements(m, how: str, as_json: bool) -> None:
-    from goatlab.measure import MEASUREMENT_KEYS
-
     if as_json:
         print(json.dumps(m.to_json_dict(), indent=2))
         return
@@ -63,8 +61,8 @@ def _print_measurements(m, how: str, as_json: bool) -> None:
         "chest_width": "chest width (CW)", "hip_width": "hip width (HW)", "chest_girth": "chest girth (CG, tape)",
     }  # fmt: skip
     print(f"measurements from {how} (mm):")
-    for k in MEASUREMENT_KEYS:
-        print(f"  {names[k]:<24} {getattr(m, k):7.1f}")
+    for k, value in m.as_dict().items():
+        print(f"  {names[k]:<24} {value:7.1f}")
     print(f"  {'chest girth (ellipse)':<24} {m.chest_girth_ellipse:7.1f}")
 
 
@@ -253,14 +251,14 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
         return
     fit = result.best.fit
     if result.shape is not None:  # a sequence: one shape fitted to its keyframes
-        m, std = {k: getattr(fit.measurements, k) for k in fit.std}, fit.std
+        m, std = fit.measurements.as_dict(), fit.std
         how = (f"{len(result.outcomes)} frames, one shape fitted to {len(result.shape.names)} of them, "
                f"chamfer {fit.metrics['chamfer']:.1f} mm")  # fmt: skip
     elif result.aggregate is not None:
         m, std = result.aggregate.values, result.aggregate.std
         how = f"{result.aggregate.frames_used} frames (robust median: too few good frames for one shape)"
     else:
-        m, std = {k: getattr(fit.measurements, k) for k in fit.std}, fit.std
+        m, std = fit.measurements.as_dict(), fit.std
         how = f"one frame, quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm"
     print(f"fitted {args.source} -> {args.out}: {how}")
     for k in std:

@@ -292,7 +292,7 @@ class LiveApp:
             raise GoatlabInputError("no good fit yet: nothing to save")
         shape = self.refiner.shape
         if shape is not None:  # the sequence's one shape, as fit-rgbd records it
-            values = {k: getattr(shape.measurements, k) for k in MEASUREMENT_KEYS}
+            values = shape.measurements.as_dict()
             std, quality = shape.std, shape.best()[1].quality
             what = f"one shape fitted to {len(shape.names)} keyframes"
         else:
@@ -444,7 +444,7 @@ class LiveApp:
         scene.add_mesh_simple("/camera/fit/mesh", fit.posed_vertices.astype(np.float32), fit.faces,
                               color=QUALITY_COLORS[flag], opacity=MESH_OPACITY, cast_shadow=False,
                               receive_shadow=False)  # fmt: skip
-        values = {k: getattr(fit.measurements, k) for k in MEASUREMENT_KEYS}
+        values = fit.measurements.as_dict()
         ground = fit.ground  # labels on the side the camera (the origin) sees
         segments = measurement_segments(self.fitter.model.data, fit.posed_vertices, ground.normal, ground.offset,
                                         viewpoint=np.zeros(3))  # fmt: skip
@@ -471,7 +471,7 @@ class LiveApp:
 
     def _show_measurements(self, name: str, fit: RGBDFit) -> None:
         """The measurements table: this frame's, the running median's, the one shape's."""
-        columns = {"this frame": {k: getattr(fit.measurements, k) for k in MEASUREMENT_KEYS}}
+        columns = {"this frame": fit.measurements.as_dict()}
         std: dict[str, dict[str, float]] = {}
         note = f"This frame: {name}. No good fit yet, so no running value."
         if self.fits:
@@ -481,7 +481,7 @@ class LiveApp:
                     "± its standard error (outliers left out per measure).")  # fmt: skip
         shape = self.refiner.shape
         if shape is not None:  # one shape fitted to the keyframes so far
-            columns["one shape"] = {k: getattr(shape.measurements, k) for k in MEASUREMENT_KEYS}
+            columns["one shape"] = shape.measurements.as_dict()
             std["one shape"] = shape.std
             state = "**settled**" if self.refiner.settled else "refining"
             note += f" One shape fitted to {len(shape.names)} keyframes ± its std: {state}."

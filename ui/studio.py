@@ -374,7 +374,7 @@ class StudioApp:
             f"chamfer {m['chamfer']:.2f} mm (scan to fit {m['scan_to_mesh']:.2f}, fit to scan "
             f"{m['mesh_to_scan']:.2f}), landmarks {m['landmark_rms']:.1f} mm RMS{truth}  \n"
             f"vertex error: median {np.median(errors):.1f} mm, 95 % under {np.percentile(errors, 95):.1f} mm\n\n"
-            + measurement_table({"rest pose": _values(reg.measurements)})
+            + measurement_table({"rest pose": reg.measurements.as_dict()})
         )
         self.gui.accept.disabled = False
         self.gui.messages.content = "Registered: look at the heat map, then Accept (or change the stages and retry)."
@@ -478,7 +478,7 @@ class StudioApp:
         rest, goat_ids, dirs = rest_shapes_from_fits(accepted, self.model.data)
         space = learn_shape_space(rest, goat_ids, self.model.data)
         self.space = space
-        self._space_mean = _values(measure_model_mesh(space.model, space.model.v_template))
+        self._space_mean = measure_model_mesh(space.model, space.model.v_template).as_dict()
         k = space.num_components
         var = 100.0 * space.explained_variance
         x = np.arange(1, k + 1, dtype=np.float64)
@@ -519,7 +519,7 @@ class StudioApp:
         sd = float(self.gui.sd.value)
         v = self.shape(k, sd)
         self.server.scene.add_mesh_simple("/space/goat", v.astype(np.float32), self.space.model.f, color=SHAPE_COLOR)
-        here = _values(measure_model_mesh(self.space.model, v))
+        here = measure_model_mesh(self.space.model, v).as_dict()
         self.gui.shape_measures.content = measurement_table({"mean": self._space_mean,
                                                              f"{sd:+.1f} SD, comp. {k}": here})  # fmt: skip
 
@@ -542,10 +542,6 @@ class StudioApp:
         self.groups["fitting"].visible = which == VIEWS[0]
         self.groups["space"].visible = which == VIEWS[1]
         self._aim()
-
-
-def _values(m: Measurements) -> dict[str, float]:
-    return {k: getattr(m, k) for k in MEASUREMENT_KEYS}
 
 
 def main(

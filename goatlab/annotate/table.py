@@ -73,8 +73,8 @@ def _fit_measurements(fits: Path | None, label: str, scan: Path) -> tuple[str, s
         if is_complete(folder):
             fit = read_fit_dir(folder)
             m = fit.measurements
-            return str(folder), str(fit.quality.get("flag", "")), {k: None if m is None else getattr(m, k)
-                                                                   for k in MEASUREMENT_KEYS}  # fmt: skip
+            return str(folder), str(fit.quality.get("flag", "")), (
+                dict.fromkeys(MEASUREMENT_KEYS) if m is None else m.as_dict())
     return "", "", {}
 
 

@@ -978,7 +978,7 @@ def turned(params: FitParams, up: np.ndarray, degrees: float, goat: SubsetGoat) 
 
 def _measure_vector(model_data, vertices: np.ndarray) -> np.ndarray:
     m = measure_model_mesh(model_data, vertices)
-    return np.array([getattr(m, key) for key in MEASUREMENT_KEYS])
+    return np.array(list(m.as_dict().values()))
 
 
 def visible_vertices(obs: Observation, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:

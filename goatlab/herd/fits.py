@@ -27,7 +27,7 @@ def record_from_fit_dir(
 
     p = Path(fit_dir)
     fit = read_fit_dir(p)
-    values = None if fit.measurements is None else {k: getattr(fit.measurements, k) for k in MEASUREMENT_KEYS}
+    values = None if fit.measurements is None else fit.measurements.as_dict()
     std = None
     if (p / "measurements.json").is_file():
         reported = read_json_format(p / "measurements.json", MEASUREMENTS_FORMAT)

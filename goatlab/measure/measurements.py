@@ -52,6 +52,10 @@ class Measurements:
     chest_girth: float
     chest_girth_ellipse: float
 
+    def as_dict(self) -> dict[str, float]:
+        """The six measures by name, in ``MEASUREMENT_KEYS`` order (millimetres; no ellipse girth)."""
+        return {k: getattr(self, k) for k in MEASUREMENT_KEYS}
+
     def to_json_dict(self) -> dict[str, Any]:
         """The ``measurements.json`` content: format tag, units, the six and ``chest_girth_ellipse``."""
         return {"format": MEASUREMENTS_FORMAT, "units": "mm", **dataclasses.asdict(self)}

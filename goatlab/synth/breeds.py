@@ -138,7 +138,7 @@ def chest_depth_mm(mesh: trimesh.Trimesh, keypoints: Mapping[str, np.ndarray]) -
 
 def breed_measures(model: ModelData, vertices: np.ndarray) -> dict[str, float]:
     """Every measure of :data:`BREED_MEASURES` (mm) of a rest-pose mesh (N, 3) metres, model topology."""
-    out = {k: getattr(measure_model_mesh(model, vertices), k) for k in MEASUREMENT_KEYS}
+    out = measure_model_mesh(model, vertices).as_dict()
     mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), model.f, process=False)
     out["chest_depth"] = chest_depth_mm(mesh, model_keypoints(model, mesh.vertices))
     return out

@@ -18,6 +18,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import LandmarkSet
 from goatlab.io.meshes import UNITS_TO_METRES, UnitsWarning, guess_units, load_points
@@ -97,7 +98,7 @@ class Scan:
             near = self._tree.query_ball_point(points, radius)
             _, closest = self._tree.query(points)
             sums = np.stack([vertex_normals[idx or [c]].sum(axis=0) for idx, c in zip(near, closest)])
-            return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), 1e-12)
+            return sums / np.maximum(np.linalg.norm(sums, axis=1, keepdims=True), tol.ZERO)
         _, index = self._tree.query(points, k=min(neighbours, len(self.vertices)))
         local = self.vertices[index] - self.vertices[index].mean(axis=1, keepdims=True)
         normals = np.linalg.svd(local, full_matrices=False)[2][:, -1]

@@ -15,6 +15,8 @@ import torch
 from scipy.spatial import cKDTree
 from torch import Tensor
 
+from goatlab import tolerances as tol
+
 
 def face_normals(vertices: Tensor, faces: Tensor) -> Tensor:
     """Unit face normals (F, 3) of a mesh (N, 3)."""
@@ -92,7 +94,7 @@ def pair_loss(vertices: Tensor, pairs: Pairs, sigma: float, tangential: float = 
 def landmark_loss(predicted: Tensor, target: Tensor, weights: Tensor) -> Tensor:
     """Weighted mean squared distance (metres^2) of landmarks (B, L, 3) to targets (L, 3)."""
     r2 = ((predicted - target) ** 2).sum(dim=-1)
-    return (r2 * weights).sum(dim=-1).mean() / weights.sum().clamp_min(1e-12)
+    return (r2 * weights).sum(dim=-1).mean() / weights.sum().clamp_min(tol.ZERO)
 
 
 @dataclasses.dataclass

@@ -17,6 +17,7 @@ import torch
 from scipy.spatial.transform import Rotation
 from torch import Tensor
 
+from goatlab import tolerances as tol
 from goatlab.fit.adam import Adam
 from goatlab.fit.rigid import Similarity
 from goatlab.fit.stages import PARAMETERS, Stage
@@ -119,14 +120,14 @@ class StageLog:
 
 def loss_curve(logs: Sequence[StageLog]) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     """The loss of a fit's iterations end to end, for a plot: iteration numbers (1, 2, ... over all
-    stages), the loss of each (floored at 1e-12, positive for a log axis), and each stage's first
+    stages), the loss of each (floored at ``tol.ZERO``, positive for a log axis), and each stage's first
     iteration number."""
     starts, n = {}, 0
     for log in logs:
         starts[log.name] = n + 1
         n += len(log.history)
     loss = np.array([v for log in logs for v in log.history], dtype=np.float64)
-    return np.arange(1, n + 1, dtype=np.float64), np.maximum(loss, 1e-12), starts
+    return np.arange(1, n + 1, dtype=np.float64), np.maximum(loss, tol.ZERO), starts
 
 
 TermsFn = Callable[[Any, FitParams, Stage, bool], dict[str, Tensor]]

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from goatlab import tolerances as tol
 from goatlab.fit.optimise import UNIT
 from goatlab.fit.stages import Stage
 from goatlab.model.skeleton import JOINT_NAMES
@@ -161,7 +162,7 @@ class CollisionModel:
         v = vertices[:, vid]  # (B, E, 3), one entry per (vertex, capsule) of a colliding pair
         pa, pb = joints[:, self.bone_a[cap]], joints[:, self.bone_b[cap]]
         ab = pb - pa
-        t = ((v - pa) * ab).sum(-1) / (ab**2).sum(-1).clamp_min(1e-12)
+        t = ((v - pa) * ab).sum(-1) / (ab**2).sum(-1).clamp_min(tol.ZERO)
         d = (v - (pa + t.clamp(0, 1)[..., None] * ab)).norm(dim=-1)  # (B, E)
         rad = torch.as_tensor(self.radius[cap], dtype=vertices.dtype)
         weight = torch.as_tensor(per_vertex, dtype=vertices.dtype)
@@ -187,7 +188,7 @@ class CollisionModel:
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance (N,) of points (N, 3) from the segment a-b."""
     ab = b - a
-    t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    t = np.clip((points - a) @ ab / max(float(ab @ ab), tol.ZERO), 0.0, 1.0)
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
 
 

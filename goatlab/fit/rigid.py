@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 
 
@@ -25,7 +26,7 @@ class Similarity:
         """Weighted RMS residual (metres) of ``apply(src)`` against ``dst``."""
         w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
         r2 = ((self.apply(src) - dst) ** 2).sum(axis=1)
-        return float(np.sqrt((w * r2).sum() / max(w.sum(), 1e-12)))
+        return float(np.sqrt((w * r2).sum() / max(w.sum(), tol.ZERO)))
 
 
 def umeyama(
@@ -49,7 +50,7 @@ def umeyama(
     xs, xd = src - mu_s, dst - mu_d
     cov = (xd * w[:, None]).T @ xs
     u, sig, vt = np.linalg.svd(cov)
-    if sig[1] < 1e-9 * max(sig[0], 1e-30):
+    if sig[1] < tol.DEGENERATE * max(sig[0], tol.ZERO):
         raise GoatlabInputError("rigid alignment: the points are collinear, the rotation is undetermined")
     d = np.ones(3)
     if np.linalg.det(u) * np.linalg.det(vt) < 0:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from trimesh.registration import procrustes
 
+from goatlab import tolerances as tol
 from goatlab.fit.fit_dir import FIT_JSON, find_fit_dirs, fit_goat_id, read_fit_dir, read_rest_vertices
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
@@ -235,7 +236,7 @@ def generalisation(goats: np.ndarray, max_components: int) -> np.ndarray:
         # them are xo r = H (gram[o, i] - gram_o.mean(1)). Unit component j is xo.T u_j / sqrt(lam_j),
         # so r's part along it is xo.T u_j (u_j . xo r) / lam_j.
         xo_r = h @ (gram[o, i] - gram_o.mean(axis=1))
-        coef = np.divide(u.T @ xo_r, lam, out=np.zeros_like(lam), where=lam > 1e-12 * lam[0])
+        coef = np.divide(u.T @ xo_r, lam, out=np.zeros_like(lam), where=lam > tol.ZERO * lam[0])
         w = np.cumsum(u * coef, axis=1)  # (G-1, k): reconstruction K is xo.T w[:, K-1] + m
         # residual = x[i] - m - xo.T w = x[i] - x[o].T (w + (1 - sum w) / (G-1)), as weights a on all goats
         a = np.zeros((g, k))

@@ -15,6 +15,7 @@ import shapely
 import trimesh
 from shapely.geometry import Point, Polygon
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 
 _WORLD_UP = np.array([0.0, 0.0, 1.0])
@@ -59,7 +60,7 @@ def plane_frame(origin: np.ndarray, normal: np.ndarray) -> PlaneFrame:
     if normal @ _HEAD < 0:
         normal = -normal
     up = _WORLD_UP - (_WORLD_UP @ normal) * normal
-    if np.linalg.norm(up) < 1e-6:
+    if np.linalg.norm(up) < tol.UNIT:
         raise GoatlabInputError("the girth plane is horizontal; it must be square to the (horizontal) body axis")
     up /= np.linalg.norm(up)
     return PlaneFrame(np.asarray(origin, dtype=np.float64), np.cross(up, normal), up, normal)

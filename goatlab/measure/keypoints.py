@@ -17,6 +17,7 @@ import trimesh
 from numpy.typing import ArrayLike
 from shapely.geometry import LinearRing, LineString
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.girth import PlaneFrame, chest_loop, loop_region, plane_frame
 from goatlab.model.skeleton import NUM_GIRTH_KEYPOINTS
@@ -63,7 +64,7 @@ def body_axis(points: Mapping[str, np.ndarray]) -> np.ndarray:
     axis = (points["shoulder_point_l"] + points["shoulder_point_r"] - points["pin_l"] - points["pin_r"]) / 2
     axis[2] = 0.0
     norm = np.linalg.norm(axis)
-    if norm < 1e-6:
+    if norm < tol.UNIT:
         raise GoatlabInputError("the shoulder points and pins are stacked vertically: no body axis")
     return axis / norm
 

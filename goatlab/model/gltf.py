@@ -27,6 +27,7 @@ import numpy as np
 import pygltflib as gl
 from scipy.spatial.transform import Rotation
 
+from goatlab import tolerances as tol
 from goatlab.io.atomic import atomic_write
 from goatlab.io.errors import GoatlabInputError
 
@@ -192,10 +193,10 @@ def _check_export_inputs(
     need(rotations.shape == (j, 3, 3) and _are_rotations(rotations), "joint_rotations must be (J, 3, 3) rotations")
 
 
-def _are_rotations(rotations: np.ndarray, tol: float = 1e-6) -> bool:
+def _are_rotations(rotations: np.ndarray) -> bool:
     """Whether every (3, 3) matrix of ``rotations`` (..., 3, 3) is a proper rotation."""
     gram = rotations @ np.swapaxes(rotations, -1, -2)
-    return bool(np.abs(gram - np.eye(3)).max(initial=0.0) < tol and (np.linalg.det(rotations) > 0).all())
+    return bool(np.abs(gram - np.eye(3)).max(initial=0.0) < tol.UNIT and (np.linalg.det(rotations) > 0).all())
 
 
 def _children_lists(parents: np.ndarray) -> tuple[int, list[list[int]]]:

@@ -19,8 +19,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from goatlab import tolerances as tol
 
-def batch_rodrigues(rot_vecs: Tensor, eps: float = 1e-8) -> Tensor:
+
+def batch_rodrigues(rot_vecs: Tensor, eps: float = tol.ANGLE) -> Tensor:
     """Axis-angle vectors to rotation matrices (Rodrigues' formula).
 
     Args:

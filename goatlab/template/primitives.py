@@ -18,6 +18,8 @@ import dataclasses
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from goatlab import tolerances as tol
+
 
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
@@ -70,7 +72,7 @@ class Ellipsoid(Primitive):
         q = self.to_local(p)
         k0 = np.linalg.norm(q, axis=-1)
         k1 = np.linalg.norm(q / self.radii, axis=-1)
-        return np.where(k1 > 1e-12, k0 * (k0 - 1.0) / np.maximum(k1, 1e-12), -self.radii.min())
+        return np.where(k1 > tol.ZERO, k0 * (k0 - 1.0) / np.maximum(k1, tol.ZERO), -self.radii.min())
 
     def bounds(self) -> np.ndarray:
         ext = np.sqrt(((self.axes * self.radii) ** 2).sum(axis=1))

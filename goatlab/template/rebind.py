@@ -34,14 +34,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.atomic import next_version_path
 from goatlab.model.model_file import ModelData, save_model
 from goatlab.template.rig import BLEND_LENGTH, JOINT_BLEND, MAX_INFLUENCES, joint_regressor, keep_largest
 from goatlab.template.rig import _heat_operator as heat_operator  # the template's own blend (private there)
 
-# A joint counts as moved when it is farther than this from its regressed rest position (metres).
-MOVE_TOLERANCE = 1e-6
 # The largest error allowed between a moved joint and the rebuilt regressor's reproduction of it.
 REGRESSOR_TOLERANCE = 1e-3
 # Smallest weight shift that counts: rows of vertices whose weights would move less stay as they were.
@@ -53,10 +52,10 @@ def rest_joints(model: ModelData) -> np.ndarray:
     return model.J_regressor.astype(np.float64) @ model.v_template.astype(np.float64)
 
 
-def moved_joints(model: ModelData, joints: np.ndarray, tol: float = MOVE_TOLERANCE) -> np.ndarray:
+def moved_joints(model: ModelData, joints: np.ndarray, within_m: float = tol.UNIT) -> np.ndarray:
     """(M,) indices of the joints whose new position (``joints`` (J, 3), metres) differs from the model's."""
     joints = _check_shape(model, joints)
-    return np.flatnonzero(np.linalg.norm(joints - rest_joints(model), axis=1) > tol)
+    return np.flatnonzero(np.linalg.norm(joints - rest_joints(model), axis=1) > within_m)
 
 
 def _check_shape(model: ModelData, joints: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import trimesh
 from skimage.measure import marching_cubes
 from threadpoolctl import threadpool_limits
 
+from goatlab import tolerances as tol
 from goatlab.template.primitives import Primitive, smooth_min
 
 
@@ -67,7 +68,7 @@ def project_to_surface(primitives: list[Primitive], points: np.ndarray, iteratio
     for _ in range(iterations):
         d = field(primitives, p)
         g = field_gradient(primitives, p)
-        g2 = np.maximum((g * g).sum(1), 1e-6)
+        g2 = np.maximum((g * g).sum(1), tol.UNIT)
         # Limit each step so that a bad gradient cannot throw a vertex across a thin part.
         step = np.clip(d / g2, -0.01, 0.01)
         p -= step[:, None] * g

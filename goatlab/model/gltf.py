@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import BinaryIO
 
@@ -64,6 +64,9 @@ class SkinnedMesh:
     inverse_bind_matrices: np.ndarray  # (J, 4, 4) float64
     joint_world_rest: np.ndarray  # (J, 4, 4) float64 world matrices of the joint nodes as stored
     part_labels: np.ndarray | None = None  # (N,) int64, when the file has goatlab's part labels
+    morph_targets: np.ndarray | None = None  # (K, N, 3) float64 POSITION displacements, when the mesh has targets
+    target_names: tuple[str, ...] = ()  # (K,) the targets' names (the mesh's ``extras.targetNames``)
+    markers: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)  # empties' names -> (3,) world position
 
     @property
     def joint_positions(self) -> np.ndarray:
@@ -87,6 +90,9 @@ def export_skinned_glb(
     *,
     joint_rotations: np.ndarray | None = None,
     inverse_bind_matrices: np.ndarray | None = None,
+    morph_targets: np.ndarray | None = None,
+    target_names: Sequence[str] = (),
+    markers: Mapping[str, np.ndarray] | None = None,
     keep_previous: bool = True,
 ) -> Path:
     """Write a skinned mesh and its armature as a ``.glb`` (atomically, keeping the previous file).
@@ -111,6 +117,11 @@ def export_skinned_glb(
             (default identity, which gives identity node rotations).
         inverse_bind_matrices: optional (J, 4, 4) (default: the inverse of each joint's world
             matrix, so the rest pose is the bind pose).
+        morph_targets: optional (K, N, 3) vertex displacements, metres, written as the mesh's morph
+            targets (POSITION only, float32) with default weights 0; ``target_names`` (K,) name them
+            (the mesh's ``extras.targetNames``, which Blender reads as shape-key names).
+        markers: optional name -> (3,) world position, metres: one empty node each at the top of the
+            scene (Blender imports them as empties).
         keep_previous: keep a replaced file as ``<stem>.prev.glb``.
 
     Returns:
@@ -141,15 +152,21 @@ def export_skinned_glb(
     attributes = _mesh_attributes(builder, vertices @ _C.T, faces, weights, part_labels)
     indices = builder.add(faces.reshape(-1).astype(np.uint32), "SCALAR", _ELEMENT_ARRAY_BUFFER)
     ibm_accessor = builder.add(ibm_gltf.transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), "MAT4", None)
-    primitive = gl.Primitive(attributes=attributes, indices=indices, mode=gl.TRIANGLES)
+    targets, mesh_extras = _morph_targets(builder, morph_targets, target_names, len(vertices))
+    primitive = gl.Primitive(attributes=attributes, indices=indices, mode=gl.TRIANGLES, targets=targets)
     nodes, root = _joint_nodes(world_gltf, parents, joint_names)
     nodes.append(gl.Node(name="goat_mesh", mesh=0, skin=0))
+    tops = [root, len(nodes) - 1]
+    for name, position in (markers or {}).items():
+        tops.append(len(nodes))
+        nodes.append(gl.Node(name=str(name), translation=(_C @ np.asarray(position, dtype=np.float64)).tolist()))
     gltf = gl.GLTF2(
         asset=gl.Asset(generator="goatlab", version="2.0"),
         scene=0,
-        scenes=[gl.Scene(nodes=[root, len(nodes) - 1])],
+        scenes=[gl.Scene(nodes=tops)],
         nodes=nodes,
-        meshes=[gl.Mesh(name="goat", primitives=[primitive])],
+        meshes=[gl.Mesh(name="goat", primitives=[primitive], weights=[0.0] * len(targets) or None,
+                        extras=mesh_extras)],  # fmt: skip
         skins=[gl.Skin(name="goat_armature", joints=list(range(len(joints))), skeleton=root,
                        inverseBindMatrices=ibm_accessor)],  # fmt: skip
         **builder.finish(),
@@ -263,6 +280,22 @@ def _mesh_attributes(
     return gl.Attributes(**attrs)
 
 
+def _morph_targets(
+    builder: _BufferBuilder, displacements: np.ndarray | None, names: Sequence[str], n: int
+) -> tuple[list[dict[str, int]], dict]:
+    """The primitive's ``targets`` (one POSITION accessor each, glTF axes, with the bounds glTF requires)
+    and the mesh's ``extras`` naming them, from displacements (K, N, 3) in goatlab's frame."""
+    if displacements is None:
+        return [], {}
+    d = np.asarray(displacements, dtype=np.float64)
+    if d.ndim != 3 or d.shape[1:] != (n, 3) or not np.isfinite(d).all():
+        raise ValueError(f"export_skinned_glb: morph_targets must be finite (K, {n}, 3)")
+    if len(names) != len(d):
+        raise ValueError(f"export_skinned_glb: target_names must have {len(d)} entries")
+    targets = [{"POSITION": builder.add((t @ _C.T).astype(np.float32), "VEC3", _ARRAY_BUFFER, bounds=True)} for t in d]
+    return targets, {"targetNames": [str(x) for x in names]}
+
+
 def _pack_influences(weights: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """Non-zero weights (N, J) as sets of 4 (joint, weight) pairs per vertex, heaviest first.
 
@@ -369,7 +402,13 @@ def _read_skinned(gltf: gl.GLTF2) -> SkinnedMesh:
         ibm = _read_accessor(gltf, blobs, skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
         if ibm.shape[0] != len(joint_nodes):
             raise ValueError(f"{ibm.shape[0]} inverse bind matrices for {len(joint_nodes)} joints")
-    vertices, faces, weights, labels = _read_primitives(gltf, blobs, gltf.meshes[mesh_node.mesh], len(joint_nodes))
+    mesh = gltf.meshes[mesh_node.mesh]
+    vertices, faces, weights, labels = _read_primitives(gltf, blobs, mesh, len(joint_nodes))
+    targets = _read_morph_targets(gltf, blobs, mesh, len(vertices))
+    names = (mesh.extras or {}).get("targetNames") if isinstance(mesh.extras, dict) else None
+    skinned = set(joint_nodes) | {i for i, node in enumerate(gltf.nodes) if node.mesh is not None}
+    empties = {node.name or f"node_{i}": _C.T @ world[i, :3, 3] for i, node in enumerate(gltf.nodes)
+               if i not in skinned and not node.children and node.camera is None}  # fmt: skip
     return SkinnedMesh(
         vertices=vertices @ _C,
         faces=faces,
@@ -379,6 +418,10 @@ def _read_skinned(gltf: gl.GLTF2) -> SkinnedMesh:
         inverse_bind_matrices=_C4.T @ ibm @ _C4,
         joint_world_rest=_C4.T @ world[joint_nodes] @ _C4,
         part_labels=labels,
+        morph_targets=None if targets is None else targets @ _C,
+        target_names=tuple(str(x) for x in names) if targets is not None and names and len(names) == len(targets)
+        else tuple(f"target_{k}" for k in range(0 if targets is None else len(targets))),
+        markers=empties,
     )
 
 
@@ -455,6 +498,25 @@ def _read_primitives(
         raise ValueError("its skinned mesh has no primitives")
     part_labels = None if any(x is None for x in labels) else np.rint(np.concatenate(labels)).astype(np.int64)
     return np.concatenate(verts), np.concatenate(faces), np.concatenate(weights), part_labels
+
+
+def _read_morph_targets(gltf: gl.GLTF2, blobs: list[bytes], mesh: gl.Mesh, n: int) -> np.ndarray | None:
+    """(K, n, 3) POSITION displacements (glTF axes) of the mesh's morph targets, concatenated over its
+    primitives as :func:`_read_primitives` concatenates their vertices; None when it has none."""
+    counts = {len(p.targets or []) for p in mesh.primitives}
+    if counts == {0}:
+        return None
+    if len(counts) != 1:
+        raise ValueError("its primitives have different numbers of morph targets")
+    per_primitive = []
+    for prim in mesh.primitives:
+        count = gltf.accessors[prim.attributes.POSITION].count
+        positions = [t.get("POSITION") if isinstance(t, dict) else t.POSITION for t in prim.targets]
+        per_primitive.append([np.zeros((count, 3)) if a is None else _read_accessor(gltf, blobs, a) for a in positions])
+    targets = np.stack([np.concatenate(parts) for parts in zip(*per_primitive)])
+    if targets.shape[1:] != (n, 3):
+        raise ValueError("a morph target's POSITION does not match its primitive's vertices")
+    return targets
 
 
 def _dense_weights(gltf: gl.GLTF2, blobs: list[bytes], attrs: dict[str, int], n: int, num_joints: int) -> np.ndarray:

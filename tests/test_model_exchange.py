@@ -1,0 +1,167 @@
+"""The modeler's round trip: the model out to a skinned glTF, edited there as Blender would edit it
+(done here with pygltflib, a third-party glTF library, on the file's own JSON and binary data), and
+the rig back into a model file; the refusals of edits that cannot come back."""
+
+from __future__ import annotations
+
+import numpy as np
+import pygltflib as gl
+import pytest
+
+from goatlab.io.errors import GoatlabInputError
+from goatlab.model import ModelData
+from goatlab.model.gltf import read_skinned_glb
+from goatlab.template.gltf_exchange import LANDMARK_PREFIX, export_model_glb, import_model_glb
+from goatlab.template.rebind import rest_joints
+
+_C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # goatlab's Z-up -> glTF's Y-up
+
+
+class GlbEdit:
+    """A ``.glb`` opened for editing in place: accessors as numpy views of one byte buffer."""
+
+    def __init__(self, path) -> None:
+        self.gltf = gl.GLTF2.load_binary(path)
+        self.blob = bytearray(self.gltf.binary_blob())
+
+    def array(self, accessor: int) -> np.ndarray:
+        acc = self.gltf.accessors[accessor]
+        view = self.gltf.bufferViews[acc.bufferView]
+        dtype = {gl.FLOAT: np.float32, gl.UNSIGNED_BYTE: np.uint8, gl.UNSIGNED_SHORT: np.uint16,
+                 gl.UNSIGNED_INT: np.uint32}[acc.componentType]  # fmt: skip
+        width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}[acc.type]
+        start = (view.byteOffset or 0) + (acc.byteOffset or 0)
+        return np.frombuffer(self.blob, dtype, acc.count * width, start).reshape(acc.count, width)
+
+    def node(self, name: str) -> int:
+        return next(i for i, n in enumerate(self.gltf.nodes) if n.name == name)
+
+    def attribute(self, name: str) -> np.ndarray:
+        return self.array(getattr(self.gltf.meshes[0].primitives[0].attributes, name))
+
+    def move_joint(self, name: str, delta_m: np.ndarray) -> None:
+        """Move one bone's head as Blender's edit mode does (its children stay where they are), and
+        write the inverse bind matrices anew from the rest pose, as Blender's exporter does."""
+        j = self.node(name)
+        d = _C @ delta_m
+        node = self.gltf.nodes[j]
+        node.translation = (np.asarray(node.translation) + d).tolist()
+        for c in node.children or []:
+            child = self.gltf.nodes[c]
+            child.translation = (np.asarray(child.translation) - d).tolist()
+        skin = self.gltf.skins[0]
+        ibm = self.array(skin.inverseBindMatrices)
+        k = skin.joints.index(j)
+        ibm[k, 12:15] -= d.astype(np.float32)  # identity rotations: the inverse's translation is -position
+
+    def reorder_vertices(self, seed: int) -> None:
+        """Shuffle the vertex order (every attribute and morph target, the triangles renumbered), as a
+        glTF tool may write a mesh."""
+        prim = self.gltf.meshes[0].primitives[0]
+        n = self.gltf.accessors[prim.attributes.POSITION].count
+        order = np.random.default_rng(seed).permutation(n)
+        for accessor in [v for v in vars(prim.attributes).values() if v is not None] + \
+                [t["POSITION"] for t in prim.targets]:  # fmt: skip
+            a = self.array(accessor)
+            a[:] = a[order]
+        faces = self.array(prim.indices)
+        faces[:] = np.argsort(order)[faces]
+
+    def save(self, path) -> None:
+        self.gltf.set_binary_blob(bytes(self.blob))
+        self.gltf.save_binary(str(path))
+
+
+@pytest.fixture(scope="module")
+def exported(model_data: ModelData, tmp_path_factory):
+    return export_model_glb(model_data, tmp_path_factory.mktemp("glb") / "goat.glb")
+
+
+def test_export_holds_the_rig_landmarks_and_shape_space(model_data: ModelData, exported) -> None:
+    mesh = read_skinned_glb(exported)
+    assert mesh.joint_names == tuple(str(n) for n in model_data.joint_names)
+    np.testing.assert_allclose(mesh.joint_positions, rest_joints(model_data), atol=1e-6)
+    np.testing.assert_allclose(mesh.weights, model_data.weights, atol=1e-7)
+    assert mesh.morph_targets.shape == (model_data.num_betas, model_data.num_vertices, 3)
+    np.testing.assert_allclose(mesh.morph_targets[2], model_data.shapedirs[:, :, 2], atol=1e-6)
+    assert mesh.target_names[0] == "shape_00"
+    landmarks = model_data.landmark_positions(model_data.v_template.astype(np.float64))
+    assert sorted(mesh.markers) == sorted(f"{LANDMARK_PREFIX}{n}" for n in model_data.landmark_names)
+    first = f"{LANDMARK_PREFIX}{model_data.landmark_names[0]}"
+    np.testing.assert_allclose(mesh.markers[first], landmarks[0], atol=1e-9)
+
+
+def test_an_unedited_file_comes_back_unchanged(model_data: ModelData, exported) -> None:
+    back = import_model_glb(exported, model_data)
+    assert back.moved == () and back.repainted == 0
+    assert np.array_equal(back.model.weights, model_data.weights)
+    assert np.array_equal(back.model.J_regressor, model_data.J_regressor)
+
+
+def test_a_moved_joint_and_repainted_weights_come_back(model_data: ModelData, exported, tmp_path) -> None:
+    edit = GlbEdit(exported)
+    delta = np.array([0.006, 0.0, -0.004])  # 7 mm, inside the body
+    edit.move_joint("elbow_l", delta)
+    weights0 = edit.attribute("WEIGHTS_0")
+    joints0 = edit.attribute("JOINTS_0")
+    painted = np.arange(100, 160)
+    weights0[painted] = [1.0, 0.0, 0.0, 0.0]  # each painted fully to its heaviest joint
+    for k in range(1, 4):
+        if getattr(edit.gltf.meshes[0].primitives[0].attributes, f"WEIGHTS_{k}", None) is not None:
+            edit.attribute(f"WEIGHTS_{k}")[painted] = 0.0
+    edit.save(tmp_path / "edited.glb")
+
+    back = import_model_glb(tmp_path / "edited.glb", model_data)
+    elbow = list(model_data.joint_names).index("elbow_l")
+    assert back.moved == ("elbow_l",) and back.repainted == len(painted) and not back.rebound
+    joints = rest_joints(back.model)
+    np.testing.assert_allclose(joints[elbow], rest_joints(model_data)[elbow] + delta, atol=1e-5)
+    others = np.delete(np.arange(model_data.num_joints), elbow)
+    np.testing.assert_allclose(joints[others], rest_joints(model_data)[others], atol=1e-6)
+    owner = joints0[painted, 0].astype(int)
+    assert np.array_equal(back.model.weights[painted, owner], np.ones(len(painted), np.float32))
+    assert (back.model.weights[painted].sum(1) == 1.0).all()
+    unpainted = np.setdiff1d(np.arange(model_data.num_vertices), painted)
+    assert np.array_equal(back.model.weights[unpainted], model_data.weights[unpainted])
+    back.model.validate("round trip")
+
+
+def test_a_reordered_file_comes_back_in_the_model_order(model_data: ModelData, exported, tmp_path) -> None:
+    edit = GlbEdit(exported)
+    edit.reorder_vertices(seed=4)
+    edit.save(tmp_path / "shuffled.glb")
+    assert not np.allclose(read_skinned_glb(tmp_path / "shuffled.glb").vertices[:10], model_data.v_template[:10])
+    back = import_model_glb(tmp_path / "shuffled.glb", model_data)
+    assert back.moved == () and back.repainted == 0
+    assert np.array_equal(back.model.weights, model_data.weights)
+
+
+def test_a_moved_joint_alone_rebinds_the_weights(model_data: ModelData, exported, tmp_path) -> None:
+    edit = GlbEdit(exported)
+    edit.move_joint("stifle_r", np.array([0.0, 0.0, 0.01]))
+    edit.save(tmp_path / "moved.glb")
+    back = import_model_glb(tmp_path / "moved.glb", model_data)
+    assert back.moved == ("stifle_r",) and back.rebound and back.repainted == 0
+    assert not np.array_equal(back.model.weights, model_data.weights)  # rebound around the moved knee
+    np.testing.assert_allclose(back.model.weights.sum(1), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("fault", ["outside", "weights", "surface", "renamed"])
+def test_edits_that_cannot_come_back_are_refused_in_one_line(model_data: ModelData, exported, tmp_path, fault) -> None:
+    edit = GlbEdit(exported)
+    if fault == "outside":
+        edit.move_joint("withers", np.array([0.0, 0.0, 0.4]))  # 40 cm above the back
+    elif fault == "weights":
+        edit.attribute("WEIGHTS_0")[7] *= 0.5
+    elif fault == "surface":
+        edit.attribute("POSITION")[5] += [0.0, 0.01, 0.0]
+    else:
+        edit.gltf.nodes[edit.node("elbow_l")].name = "elbow_left"
+    path = tmp_path / f"{fault}.glb"
+    edit.save(path)
+    with pytest.raises(GoatlabInputError) as e:
+        import_model_glb(path, model_data)
+    message = str(e.value)
+    assert message.startswith(str(path)) and "\n" not in message
+    assert {"outside": "outside the body", "weights": "sum to one", "surface": "surface changed",
+            "renamed": "skeleton changed"}[fault] in message  # fmt: skip

@@ -145,7 +145,8 @@ def load_mesh(path: str | os.PathLike, units: str | None = None) -> trimesh.Trim
         A ``trimesh.Trimesh`` with (N, 3) float vertices in metres and (F, 3) int faces, unprocessed.
 
     Raises:
-        GoatlabInputError: missing or unreadable file, no vertices, no faces, NaN/inf coordinates.
+        GoatlabInputError: missing or unreadable file, no vertices, no faces, a face index outside the
+            vertices, NaN/inf coordinates.
     """
     p = _check_readable(path, units, MESH_SUFFIXES, "mesh")
     loaded = _trimesh_load(p)
@@ -153,6 +154,11 @@ def load_mesh(path: str | os.PathLike, units: str | None = None) -> trimesh.Trim
     faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64)
     if len(faces) == 0:
         raise GoatlabInputError(f"{p}: the mesh has no faces (a point cloud? read it with load_points)")
+    outside = np.flatnonzero(((faces < 0) | (faces >= len(vertices))).any(axis=1))
+    if len(outside):
+        bad = faces[outside[0]]
+        raise GoatlabInputError(f"{p}: faces refer to missing vertices ({len(outside)} faces; face {outside[0]} is "
+                                f"{' '.join(map(str, bad))}, and the mesh has vertices 0..{len(vertices) - 1})")  # fmt: skip
     import trimesh
 
     return trimesh.Trimesh(vertices, faces, process=False)

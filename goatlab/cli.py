@@ -624,7 +624,7 @@ def _add_herd_commands(sub: argparse._SubParsersAction) -> None:
 def _landmarks_of(source: str, annotator: str | None):
     """The landmark set named on the command line: a scan's (its own, or ``annotator``'s), or a file."""
     from goatlab.annotate.annotators import load_annotator_set
-    from goatlab.io.landmarks import read_landmark_file
+    from goatlab.io.landmark_formats import read_landmark_file
     from goatlab.io.meshes import POINT_SUFFIXES
 
     p = Path(source)
@@ -657,7 +657,8 @@ def cmd_landmarks_import(args: argparse.Namespace) -> None:
 
     from goatlab.annotate.dataset import check_annotator_name
     from goatlab.annotate.scan import check_on_scan, load_scan
-    from goatlab.io.landmarks import read_landmark_file, write_landmarks
+    from goatlab.io.landmark_formats import read_landmark_file
+    from goatlab.io.landmarks import write_landmarks
 
     out = check_output_file(args.out, (".json",))
     if out.name.endswith(".mrk.json"):

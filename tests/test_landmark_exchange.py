@@ -14,8 +14,8 @@ import trimesh
 from goatlab.cli import main
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmark_csv import read_landmarks_csv, write_landmarks_csv
-from goatlab.io.landmark_formats import read_landmarks_any
-from goatlab.io.landmarks import Landmark, LandmarkSet, Review, read_landmark_file, read_landmarks, write_landmarks
+from goatlab.io.landmark_formats import read_landmark_file, read_landmarks_any
+from goatlab.io.landmarks import Landmark, LandmarkSet, Review, read_landmarks, write_landmarks
 from goatlab.io.slicer_markups import read_mrk, write_mrk
 from goatlab.model import LANDMARK_NAMES
 

@@ -35,7 +35,7 @@ from goatlab.fit.fit_dir import POSED_PLY, FitSource, find_fit_dirs
 from goatlab.fit.optimise import FitParams, loss_curve
 from goatlab.fit.quality import REGISTRATION_BANDS
 from goatlab.fit.register import GroundTruth, Registration, Scan, register_scan
-from goatlab.io.landmarks import read_landmark_file
+from goatlab.io.landmark_formats import read_landmark_file
 from goatlab.fit.shape_space import LearnedSpace, learn_shape_space, rest_shapes_from_fits
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError

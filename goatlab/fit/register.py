@@ -34,7 +34,8 @@ from goatlab.fit.rigid import Similarity, umeyama
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage, check_part_names
 from goatlab.io.errors import GoatlabInputError, naming
 from goatlab.io.jsonfile import read_json
-from goatlab.io.landmarks import LandmarkSet, read_landmark_file
+from goatlab.io.landmark_formats import read_landmark_file
+from goatlab.io.landmarks import LandmarkSet
 from goatlab.io.meshes import check_goat_sized, load_mesh, load_scan
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.model.goat_model import GoatModel

@@ -69,3 +69,19 @@ def write_landmarks_any(
     if fmt == "csv":
         return write_landmarks_csv(path, landmarks, units)
     return (write_pp if fmt == "pp" else write_landmarks)(path, landmarks.in_units(units))
+
+
+def read_landmark_file(path: str | os.PathLike) -> LandmarkSet:
+    """A landmark file of any kind goatlab reads: goatlab ``*.landmarks.json``, MeshLab ``.pp``
+    (metres), 3D Slicer ``.mrk.json`` or CSV (the formats above); a name of none of
+    these reads as goatlab JSON.
+
+    Raises:
+        GoatlabInputError: as the format's reader.
+    """
+    p = Path(path)
+    try:
+        landmark_format_of(p)
+    except GoatlabInputError:
+        return read_landmarks(p)
+    return read_landmarks_any(p)

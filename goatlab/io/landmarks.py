@@ -382,24 +382,6 @@ def read_pp(path: str | os.PathLike, units: str = "m", allow_extra: bool = False
     return result.in_units("m")
 
 
-def read_landmark_file(path: str | os.PathLike) -> LandmarkSet:
-    """A landmark file of any kind goatlab reads: goatlab ``*.landmarks.json``, MeshLab ``.pp``
-    (metres), 3D Slicer ``.mrk.json`` or CSV (:mod:`goatlab.io.landmark_formats`); a name of none of
-    these reads as goatlab JSON.
-
-    Raises:
-        GoatlabInputError: as the format's reader.
-    """
-    from goatlab.io.landmark_formats import landmark_format_of, read_landmarks_any  # they import this module
-
-    p = Path(path)
-    try:
-        landmark_format_of(p)
-    except GoatlabInputError:
-        return read_landmarks(p)
-    return read_landmarks_any(p)
-
-
 def write_pp(path: str | os.PathLike, landmarks: LandmarkSet, keep_previous: bool = True) -> Path:
     """Write ``landmarks`` as a MeshLab PickPoints ``.pp`` file in its own units, atomically.
 

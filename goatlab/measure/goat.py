@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from goatlab.io.errors import GoatlabInputError, naming
-from goatlab.io.landmarks import read_landmark_file
+from goatlab.io.landmark_formats import read_landmark_file
 from goatlab.io.meshes import check_goat_sized, load_mesh
 from goatlab.measure.measurements import Measurements, measure_from_keypoints, measure_from_landmarks
 from goatlab.model.model_file import ModelData

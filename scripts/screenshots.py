@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from goatlab.annotate.dataset import landmarks_path_for
-from goatlab.annotate.session import write_resume
+from goatlab.annotate.resume import write_resume
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, write_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, load_model
 from goatlab.ui.annotate import VIEWS, AnnotateApp

@@ -22,7 +22,8 @@ from goatlab.annotate.lock import ScanLock, ScanLockedError, is_stale, lock_path
 from goatlab.annotate.picking import nearest_to_ray, pick, ray_mesh_hit
 from goatlab.annotate.reference import LANDMARK_REGIONS, landmark_label, reference_pictures, reference_views
 from goatlab.annotate.scan import load_scan
-from goatlab.annotate.session import AnnotationSession, ConcurrentEditError
+from goatlab.annotate.saved_set import ConcurrentEditError
+from goatlab.annotate.session import AnnotationSession
 from goatlab.io.atomic import previous_version_path
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import Landmark, LandmarkSet, read_landmarks, write_landmarks, write_pp
@@ -345,7 +346,8 @@ def test_a_click_into_a_hole_lands_on_the_surface_round_it_never_behind(tmp_path
 
 
 def test_the_undo_history_survives_a_restart_and_is_dropped_for_another_file(tmp_path) -> None:
-    from goatlab.annotate.session import history_path_for, known_annotators, read_resume, write_resume
+    from goatlab.annotate.history import history_path_for
+    from goatlab.annotate.resume import known_annotators, read_resume, write_resume
 
     scan = _sphere_scan(tmp_path / "goat.ply")
     with AnnotationSession(scan) as s:
@@ -399,12 +401,13 @@ def test_after_kill_9_the_annotator_is_back_on_the_scan_with_the_undo_history(tm
     killed with SIGKILL; the next one finds the scan and undoes what the killed one did."""
     import signal
 
-    from goatlab.annotate.session import read_resume
+    from goatlab.annotate.resume import read_resume
 
     scan = _sphere_scan(tmp_path / "goat.ply")
     script = (
         "import sys, time, numpy as np\n"
-        "from goatlab.annotate.session import AnnotationSession, write_resume\n"
+        "from goatlab.annotate.resume import write_resume\n"
+        "from goatlab.annotate.session import AnnotationSession\n"
         f"s = AnnotationSession({str(scan)!r}, holder='anna')\n"
         f"write_resume({str(tmp_path)!r}, 'anna', s.scan.path)\n"
         "s.place_at_ray(np.array([0.0, 0.0, 2.0]), np.array([0.0, 0.0, -1.0]))\n"

@@ -42,8 +42,9 @@ from goatlab.annotate.display import DISPLAY_FACES, DisplayMesh, display_mesh
 from goatlab.annotate.lock import ScanLockedError, default_holder
 from goatlab.annotate.picking import pick_visible
 from goatlab.annotate.reference import landmark_label, landmark_region, reference_pictures
+from goatlab.annotate.resume import known_annotators, read_resume, write_resume
 from goatlab.annotate.scan import Scan, load_scan
-from goatlab.annotate.session import AnnotationSession, Proposer, known_annotators, read_resume, write_resume
+from goatlab.annotate.session import AnnotationSession, Proposer
 from goatlab.fit.assist import model_proposer
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import Landmark

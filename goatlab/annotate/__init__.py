@@ -16,7 +16,7 @@ _WHERE = {
     "nearest_to_ray": "picking", "pick": "picking", "ray_mesh_hit": "picking", "LANDMARK_REGIONS": "reference",
     "landmark_label": "reference", "landmark_region": "reference", "reference_pictures": "reference",
     "check_complete": "review", "sign_off": "review", "Scan": "scan", "load_scan": "scan",
-    "AnnotationSession": "session", "Change": "session", "ConcurrentEditError": "session", "Proposer": "session",
+    "AnnotationSession": "session", "Change": "history", "ConcurrentEditError": "saved_set", "Proposer": "session",
 }  # fmt: skip
 __all__ = sorted(_WHERE)
 __getattr__, __dir__ = lazy_names(__name__, _WHERE)

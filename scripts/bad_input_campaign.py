@@ -569,6 +569,22 @@ def build_cases() -> list[Case]:
     def add(name: str, build: Callable[[Ctx], Run], note: str = "") -> None:
         cases.append(Case(name, build, note))
 
+    def add_out_faults(command: str, argv: Callable[[Ctx], list[str]], out_name: str, timeout: float = DEFAULT_TIMEOUT_S,
+                       empty_only: bool = False) -> None:  # fmt: skip
+        """``command``'s output folder (``OUT`` in ``argv(c)``, else appended) an existing file, (for a
+        command that writes only into an empty folder) a full folder, under a file, and in a read-only
+        folder (as ``out_name``)."""
+        add(f"{command}:out_is_file", lambda c: _out(argv(c), c.write("existing_file", "x\n"), timeout))
+        if empty_only:
+            add(f"{command}:out_nonempty_folder", lambda c: _out(argv(c), _nonempty(c, "full_folder"), timeout))
+        add(f"{command}:out_parent_is_file", lambda c: _out(argv(c), c.file_as_parent("parent_file"), timeout))
+        add(f"{command}:out_in_readonly_folder", lambda c: _out(argv(c), c.readonly_folder("ro_out") / out_name, timeout))
+
+    def add_model_faults(command: str, argv: Callable[[Ctx], list[str]], timeout: float = DEFAULT_TIMEOUT_S) -> None:
+        """``command`` given each of the broken models of :data:`CROSS_MODEL_FAULTS` after ``argv(c)``."""
+        for fault in CROSS_MODEL_FAULTS:
+            add(f"{command}:model_{fault}", lambda c, fault=fault: _named([*argv(c), "--model"], mfaults[fault](c), timeout=timeout))
+
     mfaults = model_faults()
     lfaults = landmark_faults(GT_LANDMARKS)  # for measure, on the true mesh
     scan_lfaults = landmark_faults(SAMPLE_LANDMARKS)  # for register, on the fused scan
@@ -635,8 +651,7 @@ def build_cases() -> list[Case]:
     add("measure:out_is_the_mesh", lambda c: _out_is_input(c, "rest_in.ply"))
     add("measure:out_is_the_landmarks", lambda c: _out_is_landmarks(c))
 
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"measure:model_{fault}", lambda c, fault=fault: _named(["measure", str(c.rest_mesh("rest.ply")), "--model"], mfaults[fault](c)))
+    add_model_faults("measure", lambda c: ["measure", str(c.rest_mesh("rest.ply"))])
 
     # ---- register: scans, landmarks, datasets, outputs ----------------------------------------------------
     lm = ["--landmarks", str(SAMPLE_LANDMARKS)]
@@ -662,13 +677,9 @@ def build_cases() -> list[Case]:
     add("register:dataset_index_lists_missing_scan", lambda c: _named(["register"], _synth_dataset(c, "dataset_missingscan", None), ["--out", str(c.out("fits"))]))
     add("register:workers_0", lambda c: Run(["register", str(_dataset(c, "dataset_w0")), "--out", str(c.out("fits")), "--workers", "0"], None, timeout=FIT_TIMEOUT_S))
     add("register:workers_negative", lambda c: Run(["register", str(_dataset(c, "dataset_wneg")), "--out", str(c.out("fits")), "--workers", "-2"], None, timeout=FIT_TIMEOUT_S))
-    add("register:out_is_file", lambda c: _out(["register", str(SAMPLE_SCAN), "--out"], c.write("existing_file", "x\n"), FIT_TIMEOUT_S))
-    add("register:out_parent_is_file", lambda c: _out(["register", str(SAMPLE_SCAN), "--out"], c.file_as_parent("parent_file"), FIT_TIMEOUT_S))
-    add("register:out_in_readonly_folder", lambda c: _out(["register", str(SAMPLE_SCAN), "--out"], c.readonly_folder("ro_out") / "fit_out_dir", FIT_TIMEOUT_S))
+    add_out_faults("register", lambda c: ["register", str(SAMPLE_SCAN), "--out"], "fit_out_dir", FIT_TIMEOUT_S)
     add("register:out_is_the_scan", lambda c: _reg_out_is_scan(c))
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"register:model_{fault}", lambda c, fault=fault: _named(["register", str(SAMPLE_SCAN), "--out", str(c.out("fit")), "--model"],
-                                                                     mfaults[fault](c), timeout=FIT_TIMEOUT_S))  # fmt: skip
+    add_model_faults("register", lambda c: ["register", str(SAMPLE_SCAN), "--out", str(c.out("fit"))], FIT_TIMEOUT_S)
 
     # ---- shape-space ------------------------------------------------------------------------------------
     def ss(c: Ctx, bad: Path, extra=(), **kw) -> Run:
@@ -704,9 +715,7 @@ def build_cases() -> list[Case]:
     add("shape-space:out_parent_is_file", lambda c: _out(["shape-space", str(c.fit("fit_a")), *map(str, c.good_fits()), "--out"], c.file_as_parent("parent_file").with_suffix(".npz")))
     add("shape-space:out_in_readonly_folder", lambda c: _out(["shape-space", str(c.fit("fit_a")), *map(str, c.good_fits()), "--out"], c.readonly_folder("ro_out") / "space_out.npz"))
     add("shape-space:out_is_the_base_model", lambda c: _ss_out_is_model(c))
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"shape-space:model_{fault}", lambda c, fault=fault: _named(["shape-space", str(c.fit("fit_a")), *map(str, c.good_fits()),
-                                                                         "--out", str(c.out("space.npz")), "--model"], mfaults[fault](c)))  # fmt: skip
+    add_model_faults("shape-space", lambda c: ["shape-space", str(c.fit("fit_a")), *map(str, c.good_fits()), "--out", str(c.out("space.npz"))])
 
     # ---- fit-rgbd: frame folders, keypoints, recordings, arguments, outputs ----------------------------
     def rg(c: Ctx, source: Path, named: Path | str | None = "source", extra=(), **kw) -> Run:
@@ -766,12 +775,8 @@ def build_cases() -> list[Case]:
     add("fit-rgbd:mkv_intact_mug", lambda c: rg(c, c.copy(c.recording(), "mug.mkv")), "the real recording: a mug on a table, no goat")
     for pct in (10, 50, 77, 95):
         add(f"fit-rgbd:mkv_truncated_{pct}pct", lambda c, pct=pct: rg(c, c.write(f"cut{pct}.mkv", c.recording().read_bytes()[: c.recording().stat().st_size * pct // 100])))
-    add("fit-rgbd:out_is_file", lambda c: _out(["fit-rgbd", str(c.frame("frame_ok")), "--out"], c.write("existing_file", "x\n"), FIT_TIMEOUT_S))
-    add("fit-rgbd:out_parent_is_file", lambda c: _out(["fit-rgbd", str(c.frame("frame_ok")), "--out"], c.file_as_parent("parent_file"), FIT_TIMEOUT_S))
-    add("fit-rgbd:out_in_readonly_folder", lambda c: _out(["fit-rgbd", str(c.frame("frame_ok")), "--out"], c.readonly_folder("ro_out") / "fit_out_dir", FIT_TIMEOUT_S))
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"fit-rgbd:model_{fault}", lambda c, fault=fault: _named(["fit-rgbd", str(c.frame("frame_ok")), "--out", str(c.out("fit")), "--model"],
-                                                                     mfaults[fault](c), timeout=FIT_TIMEOUT_S))  # fmt: skip
+    add_out_faults("fit-rgbd", lambda c: ["fit-rgbd", str(c.frame("frame_ok")), "--out"], "fit_out_dir", FIT_TIMEOUT_S)
+    add_model_faults("fit-rgbd", lambda c: ["fit-rgbd", str(c.frame("frame_ok")), "--out", str(c.out("fit"))], FIT_TIMEOUT_S)
 
     # ---- synth ---------------------------------------------------------------------------------------------
     def sy(c: Ctx, *extra: str) -> Run:  # the fault comes after the small workload: argparse keeps the last value
@@ -785,12 +790,8 @@ def build_cases() -> list[Case]:
     add("synth:views_9", lambda c: sy(c, "--views", "9"))
     add("synth:category_nonsense", lambda c: sy(c, "--categories", "standing", "dancing"))
     add("synth:seed_negative", lambda c: sy(c, "--seed", "-1"), "numpy refuses negative seeds")
-    add("synth:out_is_file", lambda c: _out(["synth", "OUT", *SYNTH_SMALL], c.write("existing_file", "x\n")))
-    add("synth:out_nonempty_folder", lambda c: _out(["synth", "OUT", *SYNTH_SMALL], _nonempty(c, "full_folder")))
-    add("synth:out_parent_is_file", lambda c: _out(["synth", "OUT", *SYNTH_SMALL], c.file_as_parent("parent_file")))
-    add("synth:out_in_readonly_folder", lambda c: _out(["synth", "OUT", *SYNTH_SMALL], c.readonly_folder("ro_out") / "dataset_out"))
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"synth:model_{fault}", lambda c, fault=fault: _named(["synth", str(c.out("dataset")), *SYNTH_SMALL, "--model"], mfaults[fault](c)))
+    add_out_faults("synth", lambda c: ["synth", "OUT", *SYNTH_SMALL], "dataset_out", empty_only=True)
+    add_model_faults("synth", lambda c: ["synth", str(c.out("dataset")), *SYNTH_SMALL])
 
     # ---- synth-view -------------------------------------------------------------------------------------
     def sv(c: Ctx, *extra: str) -> Run:  # the fault comes after the small workload: argparse keeps the last value
@@ -801,12 +802,8 @@ def build_cases() -> list[Case]:
     add("synth-view:category_nonsense", lambda c: sv(c, "--category", "nonsense"))
     add("synth-view:view_nonsense", lambda c: sv(c, "--view", "nonsense"))
     add("synth-view:seed_negative", lambda c: sv(c, "--seed", "-1"))
-    add("synth-view:out_is_file", lambda c: _out(["synth-view", "OUT", *SYNTH_VIEW_SMALL], c.write("existing_file", "x\n")))
-    add("synth-view:out_nonempty_folder", lambda c: _out(["synth-view", "OUT", *SYNTH_VIEW_SMALL], _nonempty(c, "full_folder")))
-    add("synth-view:out_parent_is_file", lambda c: _out(["synth-view", "OUT", *SYNTH_VIEW_SMALL], c.file_as_parent("parent_file")))
-    add("synth-view:out_in_readonly_folder", lambda c: _out(["synth-view", "OUT", *SYNTH_VIEW_SMALL], c.readonly_folder("ro_out") / "seq_out"))
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"synth-view:model_{fault}", lambda c, fault=fault: _named(["synth-view", str(c.out("seq")), *SYNTH_VIEW_SMALL, "--model"], mfaults[fault](c)))
+    add_out_faults("synth-view", lambda c: ["synth-view", "OUT", *SYNTH_VIEW_SMALL], "seq_out", empty_only=True)
+    add_model_faults("synth-view", lambda c: ["synth-view", str(c.out("seq")), *SYNTH_VIEW_SMALL])
 
     # ---- pictures ---------------------------------------------------------------------------------------
     def pics(c: Ctx, frame: Path, named: Path | str | None = "frame", out: Path | None = None) -> Run:
@@ -828,8 +825,7 @@ def build_cases() -> list[Case]:
     add("pictures:out_parent_is_file", lambda c: pics(c, SAMPLE_FRAME, c.dir / "parent_file", c.file_as_parent("parent_file")))
     add("pictures:out_in_readonly_folder", lambda c: pics(c, SAMPLE_FRAME, c.dir / "ro_out", c.readonly_folder("ro_out") / "pics"))
     add("pictures:template_out_is_file", lambda c: _out(["pictures", "--out"], c.write("existing_file", "x\n")), "template pictures (no --frame)")
-    for fault in CROSS_MODEL_FAULTS:
-        add(f"pictures:model_{fault}", lambda c, fault=fault: _named(["pictures", "--out", str(c.out("pics")), "--model"], mfaults[fault](c)))
+    add_model_faults("pictures", lambda c: ["pictures", "--out", str(c.out("pics"))])
 
     # ---- template (path faults only; a refusal must come before the 2.5 min build) -------------------
     add("template:out_is_directory", lambda c: _out(["template", "--out"], c.folder("model_dir.npz"), TEMPLATE_TIMEOUT_S))

@@ -779,8 +779,12 @@ def build_cases() -> list[Case]:
     add_model_faults("fit-rgbd", lambda c: ["fit-rgbd", str(c.frame("frame_ok")), "--out", str(c.out("fit"))], FIT_TIMEOUT_S)
 
     # ---- synth ---------------------------------------------------------------------------------------------
-    def sy(c: Ctx, *extra: str) -> Run:  # the fault comes after the small workload: argparse keeps the last value
-        return Run(["synth", str(c.out("dataset")), *SYNTH_SMALL, *extra], None)
+    def small(command: str, out_name: str, workload: list[str]) -> Callable[..., Run]:
+        """``command`` writing ``out_name`` on a small ``workload``, then the fault's arguments (after
+        the workload: argparse keeps the last value)."""
+        return lambda c, *extra: Run([command, str(c.out(out_name)), *workload, *extra], None)
+
+    sy = small("synth", "dataset", SYNTH_SMALL)
 
     add("synth:frames_negative", lambda c: sy(c, "--frames", "-1"))
     add("synth:frames_0", lambda c: sy(c, "--frames", "0"))
@@ -794,8 +798,7 @@ def build_cases() -> list[Case]:
     add_model_faults("synth", lambda c: ["synth", str(c.out("dataset")), *SYNTH_SMALL])
 
     # ---- synth-view -------------------------------------------------------------------------------------
-    def sv(c: Ctx, *extra: str) -> Run:  # the fault comes after the small workload: argparse keeps the last value
-        return Run(["synth-view", str(c.out("seq")), *SYNTH_VIEW_SMALL, *extra], None)
+    sv = small("synth-view", "seq", SYNTH_VIEW_SMALL)
 
     add("synth-view:frames_negative", lambda c: sv(c, "--frames", "-1"))
     add("synth-view:frames_0", lambda c: sv(c, "--frames", "0"))

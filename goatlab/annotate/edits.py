@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -141,25 +141,32 @@ class UndoableLandmarks(abc.ABC):
 
     def undo(self) -> str | None:
         """Take back the last change; returns the landmark it concerned (now current), or None."""
-        if not self._undo:
+        changes = self._move_step(self._undo, self._redo, lambda c: c.before)
+        if changes is None:
             return None
-        changes = self._undo[-1]
-        self._write_state({c.name: c.before for c in changes})
-        self._redo.append(self._undo.pop())
-        self._write_history()
         self.current = changes[0].name
         return changes[0].name
 
     def redo(self) -> str | None:
         """Make the last undone change again; returns the landmark it concerned, or None."""
-        if not self._redo:
+        changes = self._move_step(self._redo, self._undo, lambda c: c.after)
+        if changes is None:
             return None
-        changes = self._redo[-1]
-        self._write_state({c.name: c.after for c in changes})
-        self._undo.append(self._redo.pop())
-        self._write_history()
         self.current = self.next_unplaced(changes[-1].name)
         return changes[0].name
+
+    def _move_step(
+        self, source: Steps, target: Steps, state: Callable[[Change], Landmark | None]
+    ) -> list[Change] | None:
+        """Set the landmarks of the newest step of ``source`` to their ``state`` (before or after it)
+        and save, then move the step onto ``target``; None when ``source`` is empty."""
+        if not source:
+            return None
+        changes = source[-1]
+        self._write_state({c.name: state(c) for c in changes})
+        target.append(source.pop())
+        self._write_history()
+        return changes
 
     def _apply(self, changes: list[Change]) -> None:
         self._write_state({c.name: c.after for c in changes})

@@ -3,9 +3,9 @@
 A user mistake (missing file, wrong units, unknown landmark ...) ends with one line on stderr and
 exit status 2, never a traceback.
 
-The commands by area, each module with its commands' arguments: :mod:`goatlab.cli.model` (info,
-template, shape-space, pictures), :mod:`goatlab.cli.fitting` (measure, register, fit-rgbd, demo),
-:mod:`goatlab.cli.capture` (synth, synth-view, calibrate, fuse), :mod:`goatlab.cli.apps` (ui),
+The commands by area, each module with its commands' arguments: :mod:`goatlab.cli.measure` (info,
+measure), :mod:`goatlab.cli.capture` (synth, calibrate, fuse, synth-view), :mod:`goatlab.cli.model`
+(template, register, fit-rgbd, shape-space, pictures, demo), :mod:`goatlab.cli.apps` (ui),
 :mod:`goatlab.cli.landmarks` (landmarks, table, agreement), :mod:`goatlab.cli.herd` (herd); what they
 share in :mod:`goatlab.cli.shared`. Building the parser imports neither torch nor trimesh: each
 command imports what it needs when it runs.
@@ -20,7 +20,7 @@ import sys
 import warnings
 from collections.abc import Sequence
 
-from goatlab.cli import apps, capture, fitting, herd, landmarks, model
+from goatlab.cli import apps, capture, herd, landmarks, measure, model
 from goatlab.cli.shared import Parser
 from goatlab.io.errors import GoatlabInputError
 
@@ -30,11 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="goatlab", description="3D body measurement of dairy goats.")
     ap.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = ap.add_subparsers(dest="command", required=True)
-    for add in (model.add_info, fitting.add_measure, capture.add_synth, capture.add_calibrate, capture.add_fuse,
-                capture.add_synth_view, model.add_template, fitting.add_register, fitting.add_fit_rgbd,
-                model.add_shape_space, model.add_pictures, fitting.add_demo, apps.add_ui, landmarks.add_landmarks,
-                landmarks.add_table, landmarks.add_agreement, herd.add_herd_commands):  # fmt: skip
-        add(sub)
+    for area in (measure, capture, model, apps, landmarks, herd):  # in the order of goatlab --help
+        area.add_commands(sub)
     return ap
 
 

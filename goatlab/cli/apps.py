@@ -27,7 +27,7 @@ def cmd_ui(args: argparse.Namespace) -> None:
     tyro.cli(app_main, args=args.args, prog=f"goatlab ui {args.app}")
 
 
-def add_ui(sub: argparse._SubParsersAction) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     """``goatlab ui``."""
     p = sub.add_parser("ui", help="the browser apps (annotate, rig, ...; `goatlab ui APP --help`), on 127.0.0.1")
     p.add_argument("app", nargs="?", help="the app (annotate, rig, ...)")

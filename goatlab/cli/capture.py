@@ -1,4 +1,4 @@
-"""``goatlab synth``, ``synth-view``, ``calibrate`` and ``fuse``: synthetic captures, and real (or synthetic)
+"""``goatlab synth``, ``calibrate``, ``fuse`` and ``synth-view``: synthetic captures, and real (or synthetic)
 multi-Kinect recordings to a rig and scans."""
 
 from __future__ import annotations
@@ -130,8 +130,8 @@ def cmd_fuse(args: argparse.Namespace) -> None:
           f"{len(res.skipped)} already done, {res.empty} without a goat; dataset {out}")  # fmt: skip
 
 
-def add_synth(sub: argparse._SubParsersAction) -> None:
-    """``goatlab synth``."""
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """``goatlab synth``, ``calibrate``, ``fuse`` and ``synth-view``."""
     p = sub.add_parser("synth", help="synthetic goats captured by a simulated eight-camera Azure Kinect corridor")
     p.add_argument("out", help="output folder (new or empty)")
     p.add_argument("--goats", type=at_least(1), default=3, help="number of goats")
@@ -147,9 +147,6 @@ def add_synth(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_synth)
 
-
-def add_calibrate(sub: argparse._SubParsersAction) -> None:
-    """``goatlab calibrate``."""
     p = sub.add_parser("calibrate", help="calibrate a multi-Kinect rig from recordings of a ChArUco board (one .mkv per camera)")
     p.add_argument("recordings", nargs="+", help="the board recordings, one per camera, named <camera>.mkv")
     p.add_argument("--out", required=True, help="the rig file to write (rig.json)")
@@ -163,9 +160,6 @@ def add_calibrate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the rig file")
     p.set_defaults(func=cmd_calibrate)
 
-
-def add_fuse(sub: argparse._SubParsersAction) -> None:
-    """``goatlab fuse``."""
     p = sub.add_parser("fuse", help="fuse a calibrated rig's recordings into scans (the synth dataset layout); resumable")
     p.add_argument("recordings", nargs="+", help="the recordings, one per camera, named <camera>.mkv as in the rig")
     p.add_argument("--rig", required=True, help="the rig file of goatlab calibrate")
@@ -177,9 +171,6 @@ def add_fuse(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_fuse)
 
-
-def add_synth_view(sub: argparse._SubParsersAction) -> None:
-    """``goatlab synth-view``."""
     p = sub.add_parser("synth-view", help="a synthetic single-camera sequence: frame folders with ground truth")
     p.add_argument("out", help="output folder (new or empty)")
     p.add_argument("--frames", type=at_least(1), default=10, help="frames (30 per motion cycle, as a 30 fps camera)")

@@ -44,7 +44,7 @@ def cmd_herd_export(args: argparse.Namespace) -> None:
     print(f"wrote {out}: {n} records")
 
 
-def add_herd_commands(sub: argparse._SubParsersAction) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     """``goatlab herd report|export``."""
     p = sub.add_parser("herd", help="a herd's measurements over time: growth charts and CSV (see --herd on measure, "
                        "register, fit-rgbd)")  # fmt: skip

@@ -103,8 +103,8 @@ def cmd_agreement(args: argparse.Namespace) -> None:
     print(json.dumps(report.to_json_dict(), indent=1) if args.json else format_report(report))
 
 
-def add_landmarks(sub: argparse._SubParsersAction) -> None:
-    """``goatlab landmarks export|import|sign-off``."""
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """``goatlab landmarks export|import|sign-off``, ``table`` and ``agreement``."""
     from goatlab.io.landmark_formats import LANDMARK_FORMATS
 
     p = sub.add_parser("landmarks", help="export, import and sign off landmark sets (Slicer .mrk.json, CSV, .pp, JSON)")
@@ -130,18 +130,12 @@ def add_landmarks(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--reviewer", required=True, help="the reviewer's name")
     q.set_defaults(func=cmd_landmarks_sign_off)
 
-
-def add_table(sub: argparse._SubParsersAction) -> None:
-    """``goatlab table``."""
     p = sub.add_parser("table", help="one CSV of a dataset's landmark sets (every annotator's) and measurements")
     p.add_argument("dataset", help="a dataset or folder of scans")
     p.add_argument("--out", required=True, help="the CSV to write")
     p.add_argument("--fits", help="the scans' registrations (register DATASET --out FITS): their six measurements")
     p.set_defaults(func=cmd_table)
 
-
-def add_agreement(sub: argparse._SubParsersAction) -> None:
-    """``goatlab agreement``."""
     from goatlab.annotate.agreement import DEFAULT_OUTLIER_FACTOR, DEFAULT_OUTLIER_MM
 
     p = sub.add_parser("agreement", help="inter-annotator distance per landmark (mean, 95th percentile, mm) and outliers")

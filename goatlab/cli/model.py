@@ -1,43 +1,18 @@
-"""``goatlab info``, ``template``, ``shape-space`` and ``pictures``: the model, built, learnt and drawn."""
+"""``goatlab template``, ``register``, ``fit-rgbd``, ``shape-space``, ``pictures`` and ``demo``: the model
+built, fitted to scans and RGBD frames, learnt from fits, and drawn."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 from pathlib import Path
 
-from goatlab.cli.shared import at_least, model_data, print_measurements
+from goatlab.cli.shared import (
+    add_result_options, at_least, herd_target, model_data, print_measurements, read_stages, record_in_herd,
+)
 from goatlab.io.errors import GoatlabInputError
-from goatlab.io.paths import check_output_file, check_output_folder
-
-
-def cmd_info(args: argparse.Namespace) -> None:
-    from goatlab.measure.goat import measure_model_mesh
-
-    model = model_data(args.model)
-    mean = measure_model_mesh(model, model.v_template.astype("float64"))
-    info = {
-        "format": "goatlab.info/1",
-        "model": str(Path(args.model) if args.model else "shipped"),
-        "vertices": model.num_vertices,
-        "faces": int(len(model.f)),
-        "joints": model.num_joints,
-        "landmarks": int(len(model.landmark_names)),
-        "keypoints": int(len(model.keypoint_names)),
-        "shape_components": model.num_betas,
-        "pose_blend_shapes": model.posedirs is not None,
-        "joint_names": [str(n) for n in model.joint_names],
-        "landmark_names": [str(n) for n in model.landmark_names],
-        "part_names": [str(n) for n in model.part_names],
-        "mean_measurements": mean.to_json_dict(),
-    }
-    if args.json:
-        print(json.dumps(info, indent=2))
-        return
-    print(f"goat model: {info['model']}")
-    print(f"  {info['vertices']} vertices, {info['faces']} faces, {info['joints']} joints, "
-          f"{info['landmarks']} landmarks, {info['shape_components']} shape components")  # fmt: skip
-    print_measurements(mean, "the mean shape", as_json=False)
+from goatlab.io.paths import check_output_file, check_output_folder, remove_empty_folders
 
 
 def cmd_template(args: argparse.Namespace) -> None:
@@ -49,6 +24,136 @@ def cmd_template(args: argparse.Namespace) -> None:
     model = build_template(cfg)
     path = save_model(model, args.out)
     print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components")
+
+
+def cmd_register(args: argparse.Namespace) -> None:
+    from goatlab.fit.batch import Job, discover_scans, run_batch
+    from goatlab.fit.register import register_files, register_job
+    from goatlab.fit.stages import PARAMETERS, REGISTRATION_STAGES, REGISTRATION_TERMS
+
+    stages = REGISTRATION_STAGES
+    if args.stages:  # a bad stage file is refused before any work
+        stages = read_stages(args.stages, REGISTRATION_TERMS, PARAMETERS, args.model)
+    src, out = Path(args.scan), Path(args.out)
+    if not src.exists():
+        raise GoatlabInputError(f"{src}: no such scan or dataset")
+    check_output_folder(out)
+    if src.is_file():
+        landmarks = Path(args.landmarks) if args.landmarks else src.with_name(f"{src.stem}.landmarks.json")
+        if not landmarks.is_file():
+            raise GoatlabInputError(f"{landmarks}: landmark file not found (give one with --landmarks)")
+        herd = herd_target(args, [str(src)])
+        import torch
+
+        torch.set_num_threads(1)  # as each worker of a batch registers its scan
+        reg = register_files(src, landmarks, out, args.model, stages=stages)
+        if herd is not None:
+            record_in_herd(herd, str(src), "register", args.json, fit_dir=str(out))
+        if args.json:
+            print((out / "fit.json").read_text())
+            return
+        m, q = reg.metrics, reg.quality
+        print(f"registered {src} -> {out} in {reg.timings_s['total']:.1f} s: quality {q['flag']}"
+              + (f" ({'; '.join(q['reasons'])})" if q["reasons"] else ""))  # fmt: skip
+        print(f"  scan-to-mesh {m['scan_to_mesh']:.2f} mm, mesh-to-scan {m['mesh_to_scan']:.2f} mm, "
+              f"chamfer {m['chamfer']:.2f} mm, landmark RMS {m['landmark_rms']:.1f} mm")  # fmt: skip
+        if "gt_chamfer" in m:
+            print(f"  against the ground truth: chamfer {m['gt_chamfer']:.2f} mm")
+        print_measurements(reg.measurements, "the rest mesh", False)
+        return
+    entries = discover_scans(src)
+    if args.split:
+        entries = [e for e in entries if e.split == args.split]
+    ready = [e for e in entries if e.landmarks is not None]
+    if not ready:
+        raise GoatlabInputError(f"{src}: no scan with landmarks to register ({len(entries)} scans, none with a "
+                                "<stem>.landmarks.json beside it)")  # fmt: skip
+    herd = herd_target(args, [str(e.scan) for e in ready], batch=True)
+    unlabelled = [str(e.scan) for e in entries if e.landmarks is None]
+    if not args.json:
+        for scan in unlabelled:
+            print(f"skipping {scan}: no landmark file beside it")
+    if not args.verbose:  # the cluster's own log lines (dashboard notes and the like)
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+    out_existed = out.exists()
+    jobs = [Job(e.job_id, out / e.job_id, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
+                                           "goat_id": e.goat_id, "frame_id": e.frame_id, "stages": stages})
+            for e in ready]  # fmt: skip
+    results = run_batch(jobs, register_job, scheduler=args.scheduler, workers=args.workers, progress=not args.json)
+    for entry, result in zip(ready, results):  # this run's fits, and earlier ones the herd file lacks
+        if herd is not None and result.status != "failed" and not herd.has_record_of(str(result.out_dir)):
+            record_in_herd(herd, str(entry.scan), "register", args.json, fit_dir=str(result.out_dir))
+    summary = {"format": "goatlab.register-batch/1", "out": str(out),
+               "done": sum(r.status == "done" for r in results), "skipped": sum(r.status == "skipped" for r in results),
+               "failed": [{"id": r.id, "error": r.error} for r in results if r.status == "failed"],
+               "no_landmarks": unlabelled}  # fmt: skip
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{len(results)} scans: {summary['done']} registered, {summary['skipped']} already done, "
+              f"{len(summary['failed'])} failed; fits under {out}")  # fmt: skip
+        for f in summary["failed"]:
+            print(f"  failed {f['id']}: {f['error']}")
+    if summary["failed"]:
+        if not out_existed:
+            remove_empty_folders(out)  # a batch that wrote no fit leaves no folder behind
+        raise GoatlabInputError(f"{src}: {len(summary['failed'])} of {len(results)} registrations failed "
+                                f"({'listed in the JSON' if args.json else 'listed above'})")  # fmt: skip
+
+
+def cmd_fit_rgbd(args: argparse.Namespace) -> None:
+    import itertools
+
+    import torch
+
+    from goatlab.capture.sources import open_source
+    from goatlab.fit.keypoints2d import keypoint_finder
+    from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, FrameFitter, single_view_stages
+    from goatlab.fit.sequence import fit_source
+    from goatlab.fit.stages import SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, SOLVERS
+    from goatlab.model import GoatModel
+
+    cold, track = RGBD_STAGES, TRACK_STAGE
+    if args.stages:
+        stages = read_stages(args.stages, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, args.model, SOLVERS)
+        cold, track = single_view_stages(stages, args.stages)
+    torch.set_num_threads(1)
+    detector = keypoint_finder(args.keypoints, args.detector, args.source)  # refuses both at once
+    check_output_folder(args.out)
+    herd = herd_target(args, [str(args.source)])
+    fitter = FrameFitter(GoatModel.load(args.model), cold, track)
+    with open_source(args.source, fitter.model.data) as source:
+        frames = ((f.name, f.frame) for f in source)
+        if args.max_frames:
+            frames = itertools.islice(frames, args.max_frames)
+
+        def progress(o) -> None:  # on stdout: stderr holds nothing but a refusal
+            if not args.json:
+                what = f"{o.fit.quality['flag']}, chamfer {o.fit.metrics['chamfer']:.1f} mm" if o.fit else o.error
+                print(f"  frame {o.name}: {what}", flush=True)
+
+        result = fit_source(frames, fitter, args.out, str(args.source), detector, progress, args.keep_failed)
+    if herd is not None:
+        record_in_herd(herd, str(args.source), "fit-rgbd", args.json, fit_dir=args.out)
+    if args.json:
+        print((Path(args.out) / "measurements.json").read_text())
+        return
+    fit = result.best.fit
+    if result.shape is not None:  # a sequence: one shape fitted to its keyframes
+        m, std = fit.measurements.as_dict(), fit.std
+        how = (f"{len(result.outcomes)} frames, one shape fitted to {len(result.shape.names)} of them, "
+               f"chamfer {fit.metrics['chamfer']:.1f} mm")  # fmt: skip
+    elif result.aggregate is not None:
+        m, std = result.aggregate.values, result.aggregate.std
+        how = f"{result.aggregate.frames_used} frames (robust median: too few good frames for one shape)"
+    else:
+        m, std = fit.measurements.as_dict(), fit.std
+        how = f"one frame, quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm"
+    print(f"fitted {args.source} -> {args.out}: {how}")
+    for k in std:
+        print(f"  {k.replace('_', ' '):<14} {m[k]:7.1f} +- {std[k]:4.1f} mm")
+    for line in fit.extra_quality()["warnings"]:  # the camera's placement (goatlab.fit.placement)
+        print(f"note: {line}")
 
 
 def cmd_shape_space(args: argparse.Namespace) -> None:
@@ -101,25 +206,76 @@ def cmd_pictures(args: argparse.Namespace) -> None:
         print(p)
 
 
-def add_info(sub: argparse._SubParsersAction) -> None:
-    """``goatlab info``."""
-    p = sub.add_parser("info", help="what a model holds, and its mean shape's measurements")
-    p.add_argument("--model", help="model .npz (default: the shipped one)")
-    p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=cmd_info)
+def cmd_demo(args: argparse.Namespace) -> None:
+    import torch
+
+    from goatlab.capture.frames import read_frame
+    from goatlab.fit.rgbd import FrameFitter, observe
+    from goatlab.fit.fit_dir import FitSource
+    from goatlab.measure.measurements import Measurements
+    from goatlab.model import GoatModel
+    from goatlab.pictures import fit_on_frame_picture, measurement_picture
+    from goatlab.samples import DEMO_FRAME, DEMO_SOURCE
+
+    out = check_output_folder(args.out)
+    torch.set_num_threads(1)
+    model = GoatModel.load(args.model)
+    frame = read_frame(DEMO_FRAME)
+    frame.mask = None  # find the goat in the depth, as on a farm
+    print(f"fitting the goat model to one synthetic Azure Kinect frame ({DEMO_SOURCE} of sample_data/synth) ...")
+    fit = FrameFitter(model).fit(observe(frame))
+    fit.write(out / "fit", FitSource(str(DEMO_FRAME), "goat_000", "standing_00"))
+    truth = Measurements.from_json_dict(json.loads((DEMO_FRAME / "truth.json").read_text()), str(DEMO_FRAME))
+    print(f"fit: quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm, "
+          f"{fit.timings_s['total']:.1f} s")  # fmt: skip
+    print(f"  {'measure (mm)':<22} {'fitted':>8} {'truth':>8} {'error':>7}")
+    for k in fit.std:
+        got, want = getattr(fit.measurements, k), getattr(truth, k)
+        print(f"  {k.replace('_', ' '):<22} {got:8.1f} {want:8.1f} {got - want:+7.1f}")
+    pics = [fit_on_frame_picture(frame, fit.posed_vertices, fit.faces, out / "fit_on_frame.png", "goatlab fit"),
+            measurement_picture(model.data, out / "measured_goat.png", fit.rest_vertices)]  # fmt: skip
+    print(f"fit folder {out / 'fit'}; pictures: " + ", ".join(str(p) for p in pics))
 
 
-def add_template(sub: argparse._SubParsersAction) -> None:
-    """``goatlab template``."""
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """``goatlab template``, ``register``, ``fit-rgbd``, ``shape-space``, ``pictures`` and ``demo``."""
     p = sub.add_parser("template", help="rebuild the rigged template model from code (bit-for-bit per seed)")
     p.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
     p.add_argument("--seed", type=at_least(0), default=0, help="seed of the herd behind the shape space")
     p.add_argument("--herd", type=at_least(2), default=120, help="does sampled for the shape space")
     p.set_defaults(func=cmd_template)
 
+    p = sub.add_parser("register", help="fit the model to a fused scan from its landmarks, or to every scan of a dataset")
+    p.add_argument("scan", help="a scan file, or a dataset folder (synthetic layout, or scans with <stem>.landmarks.json)")
+    p.add_argument("--landmarks", help="the scan's landmarks (.landmarks.json or .pp; default: beside the scan)")
+    p.add_argument("--out", required=True, help="fit folder (a scan) or the folder of fit folders (a dataset)")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--split", choices=["train", "test"], help="a dataset's split only")
+    p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: a local cluster")
+    p.add_argument("--workers", type=at_least(1), help="local worker processes (default: the machine's cores)")
+    add_result_options(p, "print the fit (or the batch summary) as JSON",
+                       "a stage file (JSON {\"format\": \"goatlab.stages/1\", \"stages\": [...]}, each stage as "
+                       "in goatlab/fit/stages.py) run in its order instead of the default landmarks, pose, shape, "
+                       "detail; fit.json records the stages run with their loss per iteration")  # fmt: skip
+    p.set_defaults(func=cmd_register)
 
-def add_shape_space(sub: argparse._SubParsersAction) -> None:
-    """``goatlab shape-space``."""
+    p = sub.add_parser("fit-rgbd", help="fit the model to one RGBD frame, a folder of frames or a .mkv recording; measure")
+    p.add_argument("source", help="a frame folder, a folder of frame folders, a synthetic frame (views/), a .mkv, "
+                   "kinect[:DEVICE] (a live Azure Kinect; needs pyk4a) or synthetic (a rendered walk)")
+    p.add_argument("--out", required=True, help="the fit folder to write")
+    p.add_argument("--keypoints", help="2D keypoints (keypoints.json) of a single frame")
+    p.add_argument("--detector", help="a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx)")
+    p.add_argument("--max-frames", type=at_least(1), help="fit at most this many frames of a sequence")
+    p.add_argument("--keep-failed", action="store_true",
+                   help="write a single frame's fit folder even when the fit failed (for inspection)")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    add_result_options(p, "print the measurements as JSON",
+                       "a stage file (goatlab.stages/1, as for register): a stage named \"track\" replaces the "
+                       "tracking stage of a sequence's warm-started frames; the others, two at least and in their "
+                       "order, replace the cold fit's place, pose, shape (the first places the goat); what the "
+                       "file does not give keeps its default")  # fmt: skip
+    p.set_defaults(func=cmd_fit_rgbd)
+
     p = sub.add_parser("shape-space", help="learn a shape space (PCA) from fits' rest meshes into a new model file")
     p.add_argument("fit_dirs", nargs="+", help="fit folders, or folders searched for them")
     p.add_argument("--out", required=True, help="model .npz to write (also <stem>.report.json beside it)")
@@ -128,11 +284,13 @@ def add_shape_space(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_shape_space)
 
-
-def add_pictures(sub: argparse._SubParsersAction) -> None:
-    """``goatlab pictures``."""
     p = sub.add_parser("pictures", help="render the template (side, front, top, posed with skeleton), or synthetic frames, to PNGs")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.add_argument("--frame", action="append", help="a synthetic frame folder to draw instead (views, depth, scan beside truth)")
     p.add_argument("--out", default="docs/img", help="folder for the PNGs")
     p.set_defaults(func=cmd_pictures)
+
+    p = sub.add_parser("demo", help="fit and measure the shipped sample frame, and draw the measured goat")
+    p.add_argument("--model", help="model .npz (default: the shipped one)")
+    p.add_argument("--out", default="out/demo", help="folder for the picture")
+    p.set_defaults(func=cmd_demo)

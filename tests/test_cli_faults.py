@@ -142,6 +142,19 @@ def test_wrong_units_are_refused_not_measured(capsys, tmp_path, model_data: Mode
     _refusal(capsys, ["measure", str(huge)], "rest_um.ply")
 
 
+@pytest.mark.parametrize("index", [10**6, -3])
+def test_a_face_index_outside_the_vertices_is_refused(capsys, tmp_path, model_data: ModelData, index: int) -> None:
+    faces = model_data.f.astype(np.int64)
+    faces[10, 1] = index  # past the end: an IndexError once; negative: wrapped round silently once
+    lines = ["ply", "format ascii 1.0", f"element vertex {model_data.num_vertices}", *(f"property float {c}" for c in "xyz"),
+             f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header",
+             *(f"{x} {y} {z}" for x, y, z in model_data.v_template), *(f"3 {a} {b} {c}" for a, b, c in faces)]  # fmt: skip
+    mesh = tmp_path / "bad_faces.ply"
+    mesh.write_text("\n".join(lines) + "\n")
+    landmarks = str(FRAME / "scan.landmarks.json")  # a real set: the mesh is what is wrong
+    assert "refer to missing vertices" in _refusal(capsys, ["measure", str(mesh), "--landmarks", landmarks], "bad_faces.ply")
+
+
 @pytest.mark.parametrize("field, damage", [
     ("shapedirs", "nan"), ("J_regressor", "nan"), ("shapedirs", "2d"), ("v_template", "text"),
     ("f", "float"), ("keypoint_faces", "float"), ("v_template", "millimetres"), ("part_labels", "range"),

@@ -4,10 +4,13 @@ the rig back into a model file; the refusals of edits that cannot come back."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pygltflib as gl
 import pytest
 
+from goatlab.cli import main
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import ModelData
 from goatlab.model.gltf import read_skinned_glb
@@ -165,3 +168,20 @@ def test_edits_that_cannot_come_back_are_refused_in_one_line(model_data: ModelDa
     assert message.startswith(str(path)) and "\n" not in message
     assert {"outside": "outside the body", "weights": "sum to one", "surface": "surface changed",
             "renamed": "skeleton changed"}[fault] in message  # fmt: skip
+
+
+def test_the_command_round_trip_shows_the_edit_in_info(model_data: ModelData, tmp_path, capsys) -> None:
+    assert main(["model", "export", "--glb", str(tmp_path / "goat.glb")]) == 0
+    edit = GlbEdit(tmp_path / "goat.glb")
+    edit.move_joint("hock_l", np.array([0.0, 0.0, 0.008]))
+    edit.save(tmp_path / "edited.glb")
+    assert main(["model", "import", str(tmp_path / "edited.glb"), "--out", str(tmp_path / "edited.npz")]) == 0
+    assert "moved joints: hock_l" in capsys.readouterr().out
+    assert main(["info", "--model", str(tmp_path / "edited.npz"), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    hock = list(model_data.joint_names).index("hock_l")
+    moved = np.array(info["rest_joints_m"]["hock_l"]) - rest_joints(model_data)[hock]
+    np.testing.assert_allclose(moved, [0.0, 0.0, 0.008], atol=2e-6)
+    assert main(["model", "import", str(tmp_path / "goat.glb"), "--base", str(tmp_path / "missing.npz"),
+                 "--out", str(tmp_path / "x.npz")]) == 2  # fmt: skip
+    assert "missing.npz: model file not found" in capsys.readouterr().err

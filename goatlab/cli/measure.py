@@ -13,6 +13,7 @@ from goatlab.io.paths import check_output_file
 
 def cmd_info(args: argparse.Namespace) -> None:
     from goatlab.measure.goat import measure_model_mesh
+    from goatlab.template.rebind import rest_joints
 
     model = model_data(args.model)
     mean = measure_model_mesh(model, model.v_template.astype("float64"))
@@ -27,6 +28,7 @@ def cmd_info(args: argparse.Namespace) -> None:
         "shape_components": model.num_betas,
         "pose_blend_shapes": model.posedirs is not None,
         "joint_names": [str(n) for n in model.joint_names],
+        "rest_joints_m": {str(n): [round(float(x), 6) for x in p] for n, p in zip(model.joint_names, rest_joints(model))},
         "landmark_names": [str(n) for n in model.landmark_names],
         "part_names": [str(n) for n in model.part_names],
         "mean_measurements": mean.to_json_dict(),

@@ -1,5 +1,6 @@
-"""``goatlab template``, ``register``, ``fit-rgbd``, ``shape-space``, ``pictures`` and ``demo``: the model
-built, fitted to scans and RGBD frames, learnt from fits, and drawn."""
+"""``goatlab template``, ``model export|import``, ``register``, ``fit-rgbd``, ``shape-space``, ``pictures`` and
+``demo``: the model built, taken to Blender and back, fitted to scans and RGBD frames, learnt from fits, and
+drawn."""
 
 from __future__ import annotations
 
@@ -24,6 +25,26 @@ def cmd_template(args: argparse.Namespace) -> None:
     model = build_template(cfg)
     path = save_model(model, args.out)
     print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components")
+
+
+def cmd_model_export(args: argparse.Namespace) -> None:
+    from goatlab.template.gltf_exchange import export_model_glb
+
+    out = check_output_file(args.glb, (".glb",))
+    model = model_data(args.model)
+    path = export_model_glb(model, out)
+    print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {len(model.landmark_names)} "
+          f"landmarks (empties), {model.num_betas} shape components (morph targets)")  # fmt: skip
+
+
+def cmd_model_import(args: argparse.Namespace) -> None:
+    from goatlab.model import save_model
+    from goatlab.template.gltf_exchange import import_model_glb
+
+    out = check_output_file(args.out, (".npz",))
+    back = import_model_glb(args.glb, model_data(args.base))
+    path = save_model(back.model, out)
+    print(f"wrote {path} from {args.glb}: {back.summary()}")
 
 
 def cmd_register(args: argparse.Namespace) -> None:
@@ -244,6 +265,20 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=at_least(0), default=0, help="seed of the herd behind the shape space")
     p.add_argument("--herd", type=at_least(2), default=120, help="does sampled for the shape space")
     p.set_defaults(func=cmd_template)
+
+    p = sub.add_parser("model", help="a model's rig out to a skinned glTF (Blender) and the edited rig back")
+    model = p.add_subparsers(dest="model_command", required=True)
+    q = model.add_parser("export", help="the rigged template as a skinned .glb: joints as named nodes, weights, the "
+                         "landmarks as empties, the shape components as morph targets")  # fmt: skip
+    q.add_argument("model", nargs="?", help="model .npz (default: the shipped one)")
+    q.add_argument("--glb", required=True, metavar="OUT.glb", help="the glTF binary to write")
+    q.set_defaults(func=cmd_model_export)
+    q = model.add_parser("import", help="an edited .glb's joints and weights back into a model file (rebound and "
+                         "checked; the surface, landmarks and shape space stay the base model's)")  # fmt: skip
+    q.add_argument("glb", metavar="EDITED.glb", help="the edited glTF binary")
+    q.add_argument("--base", help="the model the file was exported from (default: the shipped one)")
+    q.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
+    q.set_defaults(func=cmd_model_import)
 
     p = sub.add_parser("register", help="fit the model to a fused scan from its landmarks, or to every scan of a dataset")
     p.add_argument("scan", help="a scan file, or a dataset folder (synthetic layout, or scans with <stem>.landmarks.json)")

@@ -19,6 +19,8 @@ from goatlab.io.landmarks import Landmark, LandmarkSet, Review, read_landmarks, 
 from goatlab.io.slicer_markups import read_mrk, write_mrk
 from goatlab.model import LANDMARK_NAMES
 
+from conftest import REPO
+
 
 def _sample() -> LandmarkSet:
     """All 32 landmarks, every status and source, with an annotator and a review."""
@@ -139,6 +141,20 @@ def test_landmarks_export_and_import_commands_round_trip(tmp_path, capsys) -> No
     err = capsys.readouterr().err
     assert "mm_as_m.csv" in err and "off the scan" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "no.landmarks.json").exists()
+
+
+def test_an_import_without_a_scan_still_refuses_a_set_of_no_goat_size(tmp_path, capsys) -> None:
+    truth = read_landmarks(REPO / "sample_data/synth/goat_000/standing_00/scan.landmarks.json").in_units("m")
+    write_landmarks_csv(tmp_path / "fine.csv", truth, units="m")
+    assert main(["landmarks", "import", str(tmp_path / "fine.csv"), "--out", str(tmp_path / "ok.landmarks.json")]) == 0
+    for scale, name in ((1e6, "huge.csv"), (1e-3, "tiny.csv")):  # a million times too large; metres read as km
+        scaled = LandmarkSet([lm.moved(lm.position, scale) for lm in truth], "m", "scan.ply")
+        write_landmarks_csv(tmp_path / name, scaled, units="m")
+        out = tmp_path / f"{name}.landmarks.json"
+        assert main(["landmarks", "import", str(tmp_path / name), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert name in err and "wrong units" in err and len(err.strip().splitlines()) == 1
+        assert not out.exists()
 
 
 def test_dataset_table_of_every_set_round_trips(tmp_path, capsys) -> None:

@@ -48,7 +48,7 @@ def cmd_landmarks_import(args: argparse.Namespace) -> None:
     from goatlab.annotate.dataset import check_annotator_name
     from goatlab.annotate.scan import check_on_scan, load_scan
     from goatlab.io.landmark_formats import read_landmark_file
-    from goatlab.io.landmarks import write_landmarks
+    from goatlab.io.landmarks import check_goat_spread, write_landmarks
 
     out = check_output_file(args.out, (".json",))
     if out.name.endswith(".mrk.json"):
@@ -64,6 +64,8 @@ def cmd_landmarks_import(args: argparse.Namespace) -> None:
         scan = load_scan(args.scan)
         check_on_scan(scan, landmarks, args.file)
         landmarks, units = dataclasses.replace(landmarks, scan=scan.path.name), scan.units
+    else:  # on a scan, check_on_scan holds them to it; alone, at least to a goat's size
+        check_goat_spread(landmarks, args.file)
     if args.annotator is not None:
         landmarks = dataclasses.replace(landmarks, annotator=args.annotator)
     write_landmarks(out, landmarks.in_units(units))

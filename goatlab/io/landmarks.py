@@ -59,7 +59,7 @@ import numpy as np
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format
-from goatlab.io.meshes import UNITS_TO_METRES
+from goatlab.io.meshes import GOAT_EXTENT_M, UNITS_TO_METRES
 from goatlab.model.skeleton import LANDMARK_NAMES
 
 LANDMARKS_FORMAT = "goatlab.landmarks/1"
@@ -253,6 +253,25 @@ class LandmarkSet:
         scale = UNITS_TO_METRES[self.units] / UNITS_TO_METRES[units]
         moved = [lm.moved(lm.position, scale) for lm in self.landmarks]
         return dataclasses.replace(self, landmarks=moved, units=units)
+
+
+def check_goat_spread(landmarks: LandmarkSet, source: str | os.PathLike) -> None:
+    """Refuse a set whose placed landmarks span more than a goat does (coordinates in another unit than
+    the file says), or, when most are placed (three quarters, so they reach over the body), far less
+    (half the smallest goat's length).
+
+    Raises:
+        GoatlabInputError: naming ``source``, with the spread found.
+    """
+    placed = np.array(list(landmarks.placed_positions().values()), dtype=float).reshape(-1, 3)
+    if len(placed) < 2:
+        return
+    spread = float(np.ptp(placed, axis=0).max()) * UNITS_TO_METRES[landmarks.units]
+    lo, hi = GOAT_EXTENT_M
+    most = len(placed) >= 0.75 * len(LANDMARK_NAMES)
+    if spread > hi or (most and spread < lo / 2):
+        raise GoatlabInputError(f"{source}: its landmarks span {spread:.4g} m, but a goat is {lo}-{hi} m long: "
+                                "wrong units?")  # fmt: skip
 
 
 def check_landmark_names(names: Iterable[str], allow_extra: bool, source: str | os.PathLike) -> None:

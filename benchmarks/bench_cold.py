@@ -56,7 +56,8 @@ build_parser()
 import torch
 from goatlab.capture.frames import read_frame
 from goatlab.fit.fit_dir import FitSource
-from goatlab.fit.rgbd import FrameFitter, observe
+from goatlab.fit.observation import observe
+from goatlab.fit.rgbd import FrameFitter
 from goatlab.model import GoatModel
 t = {"imports": time.perf_counter() - t0}
 torch.set_num_threads(1)
@@ -168,7 +169,8 @@ def agreement(goats: int, seed: int, rows=ROWS) -> None:
     import torch
     from bench_rgbd import true_chamfer
 
-    from goatlab.fit.rgbd import FrameFitter, observe
+    from goatlab.fit.observation import observe
+    from goatlab.fit.rgbd import FrameFitter
     from goatlab.io.errors import GoatlabInputError
     from goatlab.measure.measurements import MEASUREMENT_KEYS
     from goatlab.model import GoatModel

@@ -49,7 +49,8 @@ import trimesh
 from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.sources import NamedFrame, open_source
 from goatlab.eval import metrics as M
-from goatlab.fit.rgbd import FrameFitter, observe
+from goatlab.fit.observation import observe
+from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.sequence import fit_frames
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel

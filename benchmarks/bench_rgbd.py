@@ -179,7 +179,7 @@ def foreign_row(fitter: FrameFitter, rng: np.random.Generator, views: Sequence[s
     """The third-party cow, single cold frames of its rest pose and its seven poses: surface error and
     flags; its withers height against the cow's own (:func:`goatlab.synth.foreign.withers_height_m` on
     the standing rest mesh: 720 mm by construction)."""
-    from goatlab.fit.rgbd import observe
+    from goatlab.fit.observation import observe
     from goatlab.io.errors import GoatlabInputError
     from goatlab.synth import foreign
     from goatlab.synth.single_view import DISTANCES_M, single_view_camera

@@ -219,9 +219,11 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
 
     from goatlab.capture.sources import open_source
     from goatlab.fit.keypoints2d import keypoint_finder
-    from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, FrameFitter, single_view_stages
+    from goatlab.fit.rgbd import FrameFitter
     from goatlab.fit.sequence import fit_source
-    from goatlab.fit.stages import SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, SOLVERS
+    from goatlab.fit.stages import (
+        RGBD_STAGES, SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, SOLVERS, TRACK_STAGE, single_view_stages,
+    )
     from goatlab.model import GoatModel
 
     cold, track = RGBD_STAGES, TRACK_STAGE
@@ -364,8 +366,9 @@ def cmd_demo(args: argparse.Namespace) -> None:
     import torch
 
     from goatlab.capture.frames import read_frame
-    from goatlab.fit.rgbd import FrameFitter, observe
     from goatlab.fit.fit_dir import FitSource
+    from goatlab.fit.observation import observe
+    from goatlab.fit.rgbd import FrameFitter
     from goatlab.measure.measurements import Measurements
     from goatlab.model import GoatModel
     from goatlab.pictures import fit_on_frame_picture, measurement_picture

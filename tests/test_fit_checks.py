@@ -17,7 +17,8 @@ from goatlab.cli import main
 from goatlab.fit.losses import Pairs
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.quality import FRAME_BANDS, REGISTRATION_BANDS, Band, grade
-from goatlab.fit.rgbd import MODEL_ERROR_MM, TYPICAL_CHAMFER_MM, FrameFitter
+from goatlab.fit.rgbd import FrameFitter
+from goatlab.fit.uncertainty import MODEL_ERROR_MM, TYPICAL_CHAMFER_MM
 from goatlab.fit.stages import REGISTRATION_STAGES, write_stage_file
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel

@@ -19,7 +19,11 @@ from goatlab.eval import metrics as M
 from goatlab.fit import rgbd
 from goatlab.fit.fit_dir import FitSource
 from goatlab.fit.losses import Pairs
-from goatlab.fit.rgbd import FrameFitter, FrameTerms, HeadingGuess, guess_heading, initial_params, main_axis, observe
+from goatlab.fit.frame_terms import FrameTerms
+from goatlab.fit.observation import observe
+from goatlab.fit.rgbd import FrameFitter
+from goatlab.fit.start import HeadingGuess, guess_heading, initial_params, main_axis
+from goatlab.fit.uncertainty import residual_jacobian
 from goatlab.model import GoatModel
 
 SEQUENCE = Path(__file__).resolve().parents[1] / "sample_data" / "sequence"
@@ -119,7 +123,7 @@ def test_residual_jacobian_equals_forward_mode_autodiff(goat, fitter, observatio
     rng = np.random.default_rng(0)
     ids = rng.choice(len(fitter.goat.vertex_ids), 200, replace=False)
     pairs = Pairs.of(ids, rng.normal(size=(200, 3)), rng.normal(size=(200, 3)), params.betas.dtype)
-    jac, r = fitter._residual_jacobian(params, pairs)
+    jac, r = residual_jacobian(fitter.goat, params, pairs)
     k = goat.num_betas
     pose, transl, vid = params.full_pose(), params.transl, torch.as_tensor(ids)
 

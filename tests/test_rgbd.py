@@ -20,7 +20,10 @@ from goatlab.fit.fit_dir import FitSource, read_fit_dir
 from goatlab.fit.joint import Keyframes, ShapeRefiner, fit_sequence_shape
 from goatlab.fit.placement import PLACEMENT_MAE_MM, POOR_FACTOR, RECOMMENDED, CameraPose, camera_pose, placement_warnings
 from goatlab.fit.quality import FRAME_BANDS, REGISTRATION_BANDS, grade
-from goatlab.fit.rgbd import MODEL_ERROR_MM, FrameFitter, RGBDFit, observe, pixel_normals
+from goatlab.fit.observation import observe, pixel_normals
+from goatlab.fit.result import RGBDFit
+from goatlab.fit.rgbd import FrameFitter
+from goatlab.fit.uncertainty import MODEL_ERROR_MM
 from goatlab.fit.sequence import aggregate_measurements, fit_frames
 from goatlab.fit.subset import SubsetGoat, spread_vertices
 from goatlab.io.errors import GoatlabInputError
@@ -114,7 +117,7 @@ def test_fit_of_a_synthetic_side_view(cases, fitter, tmp_path):
     assert read_fit_dir(out).measurements is not None
     assert (out / "measurements.json").is_file()
     # Where the camera stood, from the floor and the fit, against the simulator's camera.
-    pose = camera_pose(fit)
+    pose = camera_pose(fit.ground, fit.posed_vertices, fit.params.orient[0].detach().double().numpy())
     centre = case.camera.center
     assert pose.height_m == pytest.approx(centre[2], abs=0.03)
     flat = np.linalg.norm((centre - np.array(GOAT_CENTRE))[:2])
@@ -318,7 +321,7 @@ def test_bad_frames_are_refused():
 
 
 def test_mean_template_fit_keeps_betas_at_zero(cases, goat):
-    from goatlab.fit.rgbd import RGBD_STAGES
+    from goatlab.fit.stages import RGBD_STAGES
 
     stages = tuple(dataclasses.replace(s, free=tuple(p for p in s.free if p != "betas")) for s in RGBD_STAGES)
     fit = FrameFitter(goat, stages).fit(observe(cases[0].frame))
@@ -357,7 +360,8 @@ def test_a_lost_track_is_recovered_from_the_last_good_pose(cases, fitter, tracke
     floor's normal and moved 6 cm, as a tracker that lost the goat leaves it. The frame is recovered
     from the good pose (not fitted cold), back on the goat, with the shape (and measurements) kept;
     and a recovery from the wrong pose itself finds the goat too (its heading searched +-30 degrees)."""
-    from goatlab.fit.rgbd import FrameFitter, turned
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.start import turned
 
     outcomes = tracked[0]
     good = outcomes[1].fit

@@ -16,10 +16,9 @@ from goatlab.cli import main
 from goatlab.fit.fit_dir import FitResult, FitSource, read_fit_dir
 from goatlab.fit.optimise import FitParams, StageLog, loss_curve, run_stage
 from goatlab.fit.register import register_job
-from goatlab.fit.rgbd import RGBD_STAGES, TRACK_STAGE, single_view_stages
 from goatlab.fit.stages import (
-    PARAMETERS, REGISTRATION_STAGES, SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, STAGES_FORMAT, Stage,
-    check_part_names, read_stage_file, stages_from_json, write_stage_file,
+    PARAMETERS, REGISTRATION_STAGES, RGBD_STAGES, SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, STAGES_FORMAT, TRACK_STAGE,
+    Stage, check_part_names, read_stage_file, single_view_stages, stages_from_json, write_stage_file,
 )  # fmt: skip
 from goatlab.io.errors import GoatlabInputError
 

@@ -50,7 +50,8 @@ from goatlab.capture.pacing import SENSOR_FPS, LatestFrames
 from goatlab.capture.sources import SYNTHETIC, FrameSource, NamedFrame, camera_device, open_source
 from goatlab.fit.joint import ShapeRefiner
 from goatlab.fit.keypoints2d import Keypoints2D, keypoint_finder
-from goatlab.fit.rgbd import FrameFitter, RGBDFit
+from goatlab.fit.result import RGBDFit
+from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.sequence import FrameOutcome, aggregate_measurements, fit_frames
 from goatlab.herd.records import HerdDB, HerdRecord
 from goatlab.io.errors import GoatlabInputError

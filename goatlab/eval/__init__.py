@@ -1,4 +1,5 @@
-"""Evaluation: surface distances, scan completeness and measurement errors (see :mod:`goatlab.eval.metrics`)."""
+"""Evaluation: surface distances, scan completeness and measurement errors (see :mod:`goatlab.eval.metrics`);
+a single-view fit against its frame (:mod:`goatlab.eval.frame_metrics`, not imported here)."""
 
 from goatlab.eval.metrics import (
     accuracy_stats,

@@ -5,7 +5,7 @@ the shape stays the cold fit's). Adam needed ten iterations to follow a walking 
 iteration costs about a thousand small tensor operations (PyTorch's per-operation overhead, not
 arithmetic, on a 2-core CPU). A Gauss-Newton step solves for all 126 pose parameters at once from
 the terms' curvature: on the shipped walk one step leaves a lower loss and chamfer than Adam's ten,
-and a tracking step takes one to three (``goatlab.fit.rgbd.TRACK_STAGE``, ``benchmarks/bench_live.py``).
+and a tracking step takes one to three (``goatlab.fit.stages.TRACK_STAGE``, ``benchmarks/bench_live.py``).
 
 The step is parametrised by small world-frame rotations: ``delta_j`` turns joint ``j``'s subtree
 about the joint's posed position (the root's: the whole goat about the pelvis), and ``delta_t``
@@ -35,9 +35,9 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from goatlab.fit.frame_terms import GROUND_SIGMA, SUPPORT_M, FrameTerms
 from goatlab.fit.losses import TANGENTIAL, Pairs
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog
-from goatlab.fit.rgbd import GROUND_SIGMA, SUPPORT_M, FrameTerms
 from goatlab.fit.stages import GAUSS_NEWTON_PARAMETERS, Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput
 from goatlab.threads import blas_threads
@@ -145,7 +145,7 @@ def robust_weight(r2: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def ground_curvature(vertices: np.ndarray, terms: FrameTerms, weight: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex ids and (m, 3, 3) curvature of the floor term (:class:`goatlab.fit.rgbd.FrameTerms`'s
+    """Vertex ids and (m, 3, 3) curvature of the floor term (:class:`goatlab.fit.frame_terms.FrameTerms`'s
     ``ground``): the vertices below the floor, and each supporting hoof's lowest sole vertex."""
     up = terms.n_up.double().numpy()
     h = vertices @ up + float(terms.obs.ground.offset)

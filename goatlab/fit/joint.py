@@ -5,7 +5,7 @@ frame alone and taking the median of the measures keeps every frame's bias (the 
 the same pull of the prior); fitting one shape to all the frames at once lets each frame's view
 constrain it. :class:`Keyframes` keeps a few frames spread over the sequence (the tracked fits give
 their starting poses), and :func:`fit_sequence_shape` runs one stage over all of them: the frames'
-single-view terms (:class:`goatlab.fit.rgbd.FrameTerms`), averaged, with one shape prior.
+single-view terms (:class:`goatlab.fit.frame_terms.FrameTerms`), averaged, with one shape prior.
 """
 
 from __future__ import annotations
@@ -19,9 +19,12 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from goatlab.fit.frame_terms import FrameTerms
+from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import Callback, FitParams, StageLog, run_stage
-from goatlab.fit.rgbd import FRAME_DATA_WEIGHTS, FrameFitter, FrameTerms, Observation, RGBDFit
-from goatlab.fit.stages import Stage
+from goatlab.fit.result import RGBDFit
+from goatlab.fit.rgbd import FrameFitter
+from goatlab.fit.stages import FRAME_DATA_WEIGHTS, Stage
 from goatlab.fit.subset import SubsetOutput
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 

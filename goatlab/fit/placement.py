@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from goatlab.fit.rgbd import RGBDFit
+from goatlab.capture.ground import GroundPlane
 
 # Single-frame MAE (mm) per placement: benchmarks/bench_placement.py (3 does x standing, walking, cold
 # fits, 3-6 fits per placement: side at 2.5 m and oblique from above lost 3 and 2 standing frames to the
@@ -61,20 +61,22 @@ class CameraPose:
         return min(("side_1.5m", "side_2.0m", "side_2.5m"), key=lambda n: abs(float(n[5:8]) - self.distance_m))
 
 
-def camera_pose(fit: RGBDFit) -> CameraPose:
-    """The camera's pose from the fit's floor (camera frame) and the fitted goat's position and heading."""
-    up = fit.ground.normal / np.linalg.norm(fit.ground.normal)
-    centre = fit.posed_vertices.mean(axis=0)
-    below = float(fit.ground.height(centre))
+def camera_pose(ground: GroundPlane, posed_vertices: np.ndarray, orient: np.ndarray) -> CameraPose:
+    """The camera's pose from a single-view fit's floor and the fitted goat's position and heading, all
+    in the camera frame: ``posed_vertices`` (N, 3) float metres, ``orient`` (3,) float the goat's
+    rotation (axis-angle, model to camera: a fit's ``params.orient[0]``)."""
+    up = ground.normal / np.linalg.norm(ground.normal)
+    centre = posed_vertices.mean(axis=0)
+    below = float(ground.height(centre))
     sight = centre - (centre @ up) * up  # the line of sight to the centre, projected on the floor
     flat = float(np.linalg.norm(sight))
-    rise = float(fit.ground.offset) - below  # how far the camera is above the centre
-    head = Rotation.from_rotvec(fit.params.orient[0].detach().double().numpy()).apply([1.0, 0.0, 0.0])
+    rise = float(ground.offset) - below  # how far the camera is above the centre
+    head = Rotation.from_rotvec(orient).apply([1.0, 0.0, 0.0])
     head = head - (head @ up) * up
     head /= max(np.linalg.norm(head), 1e-9)
     # Side-on, the line of sight is square to the body; seen from ahead of the goat it points back along it.
     azimuth = float(np.degrees(np.arcsin(np.clip(-(sight / max(flat, 1e-9)) @ head, -1.0, 1.0))))
-    return CameraPose(float(fit.ground.offset), float(np.degrees(np.arctan2(rise, flat))), flat, azimuth)
+    return CameraPose(float(ground.offset), float(np.degrees(np.arctan2(rise, flat))), flat, azimuth)
 
 
 def placement_warnings(pose: CameraPose) -> list[str]:

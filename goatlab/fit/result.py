@@ -1,5 +1,6 @@
-"""What a fitter returns: the base of :class:`goatlab.fit.register.Registration` and
-:class:`goatlab.fit.rgbd.RGBDFit`, and how either becomes a fit folder (:mod:`goatlab.fit.fit_dir`)."""
+"""What a fitter returns: :class:`ModelFit`, the base of :class:`goatlab.fit.register.Registration`,
+and :class:`RGBDFit`, a single-view fit (:class:`goatlab.fit.rgbd.FrameFitter`); how either becomes
+a fit folder (:mod:`goatlab.fit.fit_dir`). Metres; vertices (N, 3) float."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from goatlab.capture.ground import GroundPlane
 from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.fit.optimise import FitParams, StageLog
+from goatlab.fit.placement import camera_pose, placement_warnings
 from goatlab.io.atomic import atomic_write_text
 from goatlab.measure.measurements import Measurements
 
@@ -54,4 +57,27 @@ class ModelFit:
         if self.std:
             data = {**self.measurements.to_json_dict(), "std": self.std}
             atomic_write_text(out / "measurements.json", json.dumps(data, indent=1) + "\n")
+        return out
+
+
+@dataclasses.dataclass(kw_only=True)
+class RGBDFit(ModelFit):
+    """A single-view fit (metres; ``posed_vertices`` in the camera frame; quality graded by
+    :data:`goatlab.fit.quality.FRAME_BANDS`; ``std`` the per-measure posterior standard deviation, mm,
+    NaN for quick fits). ``fit.json``'s quality carries the ground plane."""
+
+    ground: GroundPlane
+    centroid: np.ndarray  # (3,) mean of the frame's goat points, camera frame: a warm start from this
+    # fit shifts by how far the next frame's goat moved from here
+    heading: dict | None = None  # how a cold fit chose its heading (rgbd.Placed.summary); None: tracked
+
+    def extra_quality(self) -> dict:
+        """The floor; the camera's pose recovered from it, and the placement benchmark's warnings
+        about measuring from there (:mod:`goatlab.fit.placement`)."""
+        pose = camera_pose(self.ground, self.posed_vertices, self.params.orient[0].detach().double().numpy())
+        out = {"ground": {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)},
+               "camera": {**dataclasses.asdict(pose), "placement": pose.placement()},
+               "warnings": placement_warnings(pose)}  # fmt: skip
+        if self.heading is not None:
+            out["heading"] = self.heading
         return out

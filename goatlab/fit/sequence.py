@@ -23,7 +23,8 @@ from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.segment import SourceFault
 from goatlab.fit.fit_dir import FitSource
 from goatlab.fit.joint import KeyframeSink, Keyframes, SequenceShape, fit_sequence_shape
-from goatlab.fit.rgbd import FrameFitter, RGBDFit
+from goatlab.fit.result import RGBDFit
+from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError, naming
 from goatlab.measure.measurements import MEASUREMENT_KEYS, MEASUREMENTS_FORMAT

@@ -14,6 +14,9 @@ A stage file (``goatlab register --stages``, ``goatlab fit-rgbd --stages``) hold
 
 each stage with the fields of :class:`Stage` (``name``, ``free`` and ``weights`` required, the others
 default as there); :func:`read_stage_file` refuses anything else with one line naming the file.
+
+The default schedules are here too: the registration's (:data:`REGISTRATION_STAGES`) and the single
+view's (:data:`RGBD_STAGES` cold, :data:`TRACK_STAGE` tracking, :data:`RECOVER_STAGE` recovery).
 """
 
 from __future__ import annotations
@@ -322,3 +325,60 @@ REGISTRATION_STAGES: tuple[Stage, ...] = (
         part_stiffness={"fore_legs": 3.0, "hind_legs": 3.0, "ears": 3.0, "tail": 2.0},
     ),  # fmt: skip
 )
+
+
+# Single view (goatlab.fit.rgbd.FrameFitter; the terms: goatlab.fit.frame_terms). Cold fit: place
+# (from the heading the outline gives, more when unsure: FrameFitter.place), then pose, then shape.
+# Tracking: one short stage warm-started from the previous frame. Weights tuned on synthetic frames
+# (benchmarks/bench_rgbd.py); the paper's single-view weights (silhouette 0.1, keypoints 0.02, depth 0.002, normal 0.002,
+# regularisation 0.01) are relative to its own units and renderer.
+FRAME_DATA_WEIGHTS = {"depth": 1.0, "model_to_depth": 1.0, "depth_normal": 0.2, "silhouette": 1.0, "coverage": 0.5,
+         "keypoints": 0.5, "ground": 1.0, "collision": 10.0, "pose_limits": 100.0}  # fmt: skip
+RGBD_STAGES: tuple[Stage, ...] = (
+    Stage("place", ("orient", "transl", "scale"), {**FRAME_DATA_WEIGHTS, "pose_l2": 1.0, "shape": 0.1},
+          lr=0.03, max_iters=25, patience=8, match_every=5, max_distance=0.25, sigma=0.05, num_betas=0),
+    Stage("pose", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.5, "shape": 0.1},
+          lr=0.015, max_iters=80, patience=10, match_every=5, max_distance=0.1, sigma=0.03, num_betas=4),
+    Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
+          lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
+)  # fmt: skip
+TRACK_ITERS = 3  # Gauss-Newton steps a tracking step may take (TRACK_STAGE, below)
+# Tracking frees the pose alone: the shape (betas, scale) stays the cold fit's, so the measurements of
+# a tracked frame need no measuring (FrameFitter.track_step), and the joint shape fit over the
+# sequence's keyframes (goatlab.fit.joint) refines it. The pose is solved by Gauss-Newton
+# (goatlab.fit.gauss_newton), up to TRACK_ITERS steps, stopping once the loss is settled
+# (gauss_newton.SETTLED_LOSS). Measured (benchmarks/bench_live.py): on the shipped walk one step
+# gave a chamfer of 4.8 mm in 22 ms where Adam's ten iterations gave 5.9 mm in 110 ms; on the
+# synthetic walks the steps after the first cut the error against the truth from 7.3 to 6.4 mm and
+# the recoveries from 6.7 to 0.8 per 100 frames.
+TRACK_STAGE = Stage("track", ("orient", "transl", "pose"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
+                    max_iters=TRACK_ITERS, match_every=1, max_distance=0.08, sigma=0.02,
+                    solver="gauss_newton")  # fmt: skip
+# Recovery of a lost track (goatlab.fit.rgbd.FrameFitter.recover): the last good pose, turned about the
+# floor's normal when its loss is high (rgbd.RECOVER_TURNS_DEG), placed by position and heading alone.
+RECOVER_STAGE = Stage("recover", ("orient", "transl"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
+                      lr=0.02, max_iters=15, patience=5, match_every=5, max_distance=0.25, sigma=0.05)  # fmt: skip
+# The placing stage's search (FrameFitter.place): headings about the goat's main axis.
+HEADINGS_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+
+
+def single_view_stages(stages: Sequence[Stage], source: str = "stages") -> tuple[tuple[Stage, ...], Stage]:
+    """The cold stages and the tracking stage that a stage file gives a
+    :class:`goatlab.fit.rgbd.FrameFitter`.
+
+    A stage named ``track`` (:data:`TRACK_STAGE`'s name) replaces the tracking stage; the others, in
+    their order, replace the cold stages (:data:`RGBD_STAGES`; the first places the goat,
+    :meth:`goatlab.fit.rgbd.FrameFitter.place`). What the file does not give keeps its default: a
+    file of a ``track`` stage alone changes tracking only, a file without one keeps :data:`TRACK_STAGE`.
+
+    Raises:
+        GoatlabInputError: naming ``source``: one cold stage only (a cold fit needs a placing stage
+            and at least one after it; a one-stage fit would read as a tracking step).
+    """
+    track = next((s for s in stages if s.name == TRACK_STAGE.name), TRACK_STAGE)
+    cold = tuple(s for s in stages if s.name != TRACK_STAGE.name) or RGBD_STAGES
+    if len(cold) < 2:
+        raise GoatlabInputError(f"{source}: one cold stage ({cold[0].name!r}); a single-view fit needs two at least "
+                                f"(the first places the goat from {len(HEADINGS_DEG)} headings), or none to keep "
+                                f"the default ones ({', '.join(s.name for s in RGBD_STAGES)})")  # fmt: skip
+    return cold, track

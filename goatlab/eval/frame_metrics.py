@@ -1,0 +1,130 @@
+"""How well a single-view fit matches its frame: the observed points against the fitted surface, the
+visible fitted vertices against the points, and the silhouette IoU (millimetres; IoU a fraction).
+
+Everything is in the camera frame, metres: ``posed`` (N, 3) float the fitted mesh's vertices,
+``faces`` (F, 3) int, a view's ``points`` (P, 3) float the goat's observed points, its ``depth``
+(H, W) float with NaN where the sensor gave no reading and its ``mask`` (H, W) bool. A view is
+anything with those and its ``intrinsics`` (:class:`DepthView`; the fit's
+:class:`goatlab.fit.observation.Observation` is one).
+
+The fit sees the frame as the metrics do: its terms hide a vertex :data:`OCCLUDED_M` behind the
+observed surface (:mod:`goatlab.fit.frame_terms`), its tracking window is drawn from :func:`zbuffer`
+(:mod:`goatlab.fit.observation`).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import cv2
+import numpy as np
+import trimesh
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from goatlab.capture.cameras import Intrinsics
+from goatlab.eval import metrics as M
+
+OCCLUDED_M = 0.03  # a vertex this far behind the observed surface is hidden by something in front
+
+
+class DepthView(Protocol):
+    """What the metrics read of an observed frame (camera frame, metres)."""
+
+    intrinsics: Intrinsics
+    depth: np.ndarray  # (H, W) metres, NaN = no reading
+    mask: np.ndarray  # (H, W) bool, the goat
+    points: np.ndarray  # (P, 3) the goat's observed points
+
+
+def zbuffer(intrinsics: Intrinsics, vertices: np.ndarray, shape: tuple[int, int], far: bool = False) -> np.ndarray:
+    """(H, W) nearest (``far``: farthest) depth of the projected vertices per pixel; inf (-inf) elsewhere."""
+    uv = intrinsics.project(vertices)
+    h, w = shape
+    ok = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    idx = (uv[ok, 1].astype(int), uv[ok, 0].astype(int))
+    if far:
+        z = np.full(shape, -np.inf)
+        np.maximum.at(z, idx, vertices[ok, 2])
+    else:
+        z = np.full(shape, np.inf)
+        np.minimum.at(z, idx, vertices[ok, 2])
+    return z
+
+
+def visible_vertices(obs: DepthView, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(N,) bool: facing the camera, inside the image, over a pixel with a reading and not behind the
+    observed surface. A vertex over a pixel without one (an invalid band at the goat's edge, a hole in
+    the coat) has nothing to be compared with: counting it would add its distance to the nearest
+    reading, centimetres away, to the fit's residual."""
+    k = obs.intrinsics
+    uv = k.project(vertices)
+    h, w = obs.depth.shape
+    inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    ui = np.clip(np.round(np.nan_to_num(uv[:, 0])).astype(int), 0, w - 1)
+    vi = np.clip(np.round(np.nan_to_num(uv[:, 1])).astype(int), 0, h - 1)
+    d = np.nan_to_num(obs.depth[vi, ui], nan=0.0)
+    occluded = d < vertices[:, 2] - OCCLUDED_M
+    return inside & ((normals * vertices).sum(axis=1) < 0) & (d > 0) & ~occluded
+
+
+def frame_metrics(obs: DepthView, posed: np.ndarray, faces: np.ndarray) -> dict[str, float]:
+    """The fit metrics for a single view (mm): observed points to the fitted surface (its triangles,
+    :func:`goatlab.eval.metrics.near_surface_distances`), the visible fitted vertices to the observed
+    points, their mean; plus the silhouette IoU."""
+    mesh = trimesh.Trimesh(posed, faces, process=False)
+    vis = visible_vertices(obs, posed, np.asarray(mesh.vertex_normals))
+    out = {"scan_to_mesh": float(1000 * M.near_surface_distances(obs.points, posed, faces).mean()),
+           "mesh_to_scan": M.mesh_to_scan(posed[vis], obs.points) if vis.any() else float("inf")}  # fmt: skip
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    out["silhouette_iou"] = silhouette_iou(obs, posed, faces)
+    out["visible_vertices"] = int(vis.sum())
+    return out
+
+
+QUICK_POINTS = 3000  # quick_frame_metrics's sample of the observed points and of the visible vertices
+
+
+def evenly(rows: np.ndarray, count: int) -> np.ndarray:
+    """Every k-th of ``rows`` (N, ...), the least k that leaves at most ``count``."""
+    return rows[:: max(1, -(-len(rows) // count))]
+
+
+def quick_frame_metrics(
+    obs: DepthView, posed: np.ndarray, normals: np.ndarray, obs_tree: cKDTree
+) -> dict[str, float]:
+    """:func:`frame_metrics` from vertex KD-trees, without the IoU; for tracking. An observed point's
+    distance to the surface is taken to its nearest vertex's tangent plane (to the vertex itself it
+    would read a few millimetres high, the vertices lying about 7 mm apart), its mean over an even
+    subsample of at most :data:`QUICK_POINTS` of the points (the query of every point took 8 ms of a
+    tracked frame's 60-80), and the visible vertices' distance to the points likewise over at most
+    :data:`QUICK_POINTS` of them. ``normals``: (N, 3) of ``posed``, unit."""
+    points = evenly(obs.points, QUICK_POINTS)
+    # An unbalanced tree: built in half the time (1.9 against 3.6 ms for the 14,394 vertices), the
+    # same neighbours, queried once.
+    _, nearest = cKDTree(posed, balanced_tree=False, compact_nodes=False).query(points, workers=1)
+    s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
+    vis = visible_vertices(obs, posed, normals)
+    m2s = obs_tree.query(evenly(posed[vis], QUICK_POINTS), workers=1)[0] if vis.any() else np.array([np.inf])
+    out = {"scan_to_mesh": float(s2m.mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    out["visible_vertices"] = int(vis.sum())
+    return out
+
+
+def silhouette_iou(obs: DepthView, posed: np.ndarray, faces: np.ndarray) -> float:
+    """IoU of the fitted mesh's projection with the goat mask, over the pixels where the sensor saw
+    the goat or what is behind it (pixels without a reading, or hidden by a nearer object, left out)."""
+    h, w = obs.depth.shape
+    uv = obs.intrinsics.project(posed)
+    tri = np.round(uv[faces] * 4).astype(np.int32)  # 2 fractional bits for cv2's sub-pixel fill
+    ok = np.isfinite(uv[faces]).all(axis=(1, 2))
+    image = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(image, list(tri[ok]), 1, lineType=cv2.LINE_8, shift=2)
+    model = cv2.morphologyEx(image, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)  # sub-pixel gaps
+    # The model's nearest depth per pixel, splatted from its vertices and spread over the gaps.
+    zbuf = ndimage.minimum_filter(zbuffer(obs.intrinsics, posed, (h, w)), size=7)
+    seen = np.isfinite(obs.depth) & ~(model & (obs.depth < zbuf - OCCLUDED_M) & ~obs.mask)
+    inter = (model & obs.mask & seen).sum()
+    union = ((model | obs.mask) & seen).sum()
+    return float(inter / max(union, 1))

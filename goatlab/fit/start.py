@@ -1,0 +1,137 @@
+"""Where a single-view fit starts: the goat's heading guessed from its outline and the mean goat
+placed there for a cold fit; a last fit moved on to the next frame, or turned, for a tracking step
+(camera frame, metres; directions (3,) float unit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+from torch import Tensor
+
+from goatlab.fit.observation import Observation
+from goatlab.fit.optimise import FitParams
+from goatlab.fit.result import RGBDFit
+from goatlab.fit.rigid import Similarity
+from goatlab.fit.subset import SubsetGoat
+from goatlab.model.goat_model import GoatModel
+
+
+def main_axis(obs: Observation) -> np.ndarray:
+    """(3,) unit, horizontal (in the ground plane), camera frame: the main axis of the goat's points
+    seen from above (their first principal direction), of arbitrary sign."""
+    up = obs.ground.normal
+    flat = obs.points - np.outer(obs.ground.height(obs.points), up)
+    axis = np.linalg.svd(flat - flat.mean(axis=0), full_matrices=False)[2][0]
+    axis = axis - (axis @ up) * up
+    return axis / np.linalg.norm(axis)
+
+
+LEG_FRACTION = 0.3  # points lower than this share of the goat's height (95th percentile) are legs
+END_QUANTILE = 0.02  # the extent of the body and of the legs along the axis, robust to stray points
+# The head's overhang past the forelegs beats the rump's past the hind legs by this much at least,
+# or the fast placement also tries the other way round. On the benchmark's 84 cold goat frames (see
+# goatlab.fit.rgbd.PLACE_LOSS_SUSPECT) the guessed end was the eight-heading search's in 83; the larger overhang less
+# the smaller was 0.01-0.45 m, median 0.25 m, under 0.08 m in 4 frames.
+OVERHANG_MARGIN_M = 0.08
+
+
+@dataclasses.dataclass(frozen=True)
+class HeadingGuess:
+    """Which way along the main axis the goat faces, from its outline (metres, camera frame).
+
+    The head and neck reach well past the forelegs, the rump only a little past the hind legs: the
+    end of the axis whose body overhangs its legs more is the head's.
+
+    Attributes:
+        axis: (3,) unit, horizontal: the main axis (:func:`main_axis`) turned toward the guessed head.
+        overhang_m: how far the body reaches past the legs at the guessed head end and at the other.
+    """
+
+    axis: np.ndarray
+    overhang_m: tuple[float, float]
+
+    @property
+    def margin_m(self) -> float:
+        """The head end's overhang less the tail end's."""
+        return self.overhang_m[0] - self.overhang_m[1]
+
+    @property
+    def confident(self) -> bool:
+        """The ends differ by :data:`OVERHANG_MARGIN_M` or more."""
+        return self.margin_m >= OVERHANG_MARGIN_M
+
+
+def guess_heading(obs: Observation) -> HeadingGuess:
+    """The goat's facing along its main axis, from how far the body overhangs the legs at each end
+    (:class:`HeadingGuess`). A view with too few leg points (legs hidden) gives a zero margin: not
+    confident."""
+    axis = main_axis(obs)
+    h = obs.ground.height(obs.points)
+    s = (obs.points - obs.points.mean(axis=0)) @ axis
+    legs = h < LEG_FRACTION * np.quantile(h, 0.95)
+    if legs.sum() < 20:
+        return HeadingGuess(axis, (0.0, 0.0))
+    lo, hi = np.quantile(s, [END_QUANTILE, 1 - END_QUANTILE])
+    legs_lo, legs_hi = np.quantile(s[legs], [END_QUANTILE, 1 - END_QUANTILE])
+    ahead, behind = float(hi - legs_hi), float(legs_lo - lo)
+    return HeadingGuess(axis, (ahead, behind)) if ahead >= behind else HeadingGuess(-axis, (behind, ahead))
+
+
+def initial_params(model: GoatModel, obs: Observation, heading_deg: float, axis: np.ndarray | None = None) -> FitParams:
+    """The mean goat standing on the ground plane, its head turned ``heading_deg`` from ``axis``
+    ((3,) unit, horizontal; default the points' main axis, :func:`main_axis`), its body centre half a
+    body width behind the seen surface's centre, away from the camera."""
+    up = obs.ground.normal
+    pts = obs.points
+    flat = pts - np.outer(obs.ground.height(pts), up)
+    axis = main_axis(obs) if axis is None else axis
+    a = np.radians(heading_deg)
+    x = np.cos(a) * axis + np.sin(a) * np.cross(up, axis)
+    y = np.cross(up, x)
+    rot = np.stack([x, y, up], axis=1)  # model -> camera
+    v = model.data.v_template.astype(float)
+    toward = flat.mean(axis=0) - (flat.mean(axis=0) @ up) * up  # horizontal, camera -> goat
+    target = flat.mean(axis=0) + 0.11 * toward / max(np.linalg.norm(toward), 1e-9)
+    anchor = np.array([0.5 * (v[:, 0].min() + v[:, 0].max()), 0.0, v[:, 2].min()])
+    return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0))
+
+
+MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a tracking step is started ahead by
+
+
+def warm_start(init: RGBDFit | FitParams, obs: Observation, before: RGBDFit | None = None) -> FitParams:
+    """A copy of the parameters to start a tracking step from: a last fit's, translated by how far the
+    goat's points moved since its frame, and, given the fit ``before`` it, its joints turned on by
+    :data:`MOTION_CARRY` of the change between the two (a walking goat's legs swing on); given
+    parameters as they are."""
+    if isinstance(init, FitParams):
+        return init.copy()
+    params = init.params.copy()
+    shift = obs.points.mean(axis=0) - init.centroid
+    params.transl += torch.as_tensor(shift, dtype=params.transl.dtype)
+    if before is not None and MOTION_CARRY:
+        params.pose += MOTION_CARRY * (init.params.pose - before.params.pose)
+    return params
+
+
+def turned(params: FitParams, up: np.ndarray, degrees: float, goat: SubsetGoat) -> FitParams:
+    """A copy of ``params`` turned by ``degrees`` about the axis ``up`` (unit, camera frame) through
+    the posed subset's centroid (the goat turned where it stands)."""
+    p = params.copy()
+    if not degrees:
+        return p
+
+    def centroid(q: FitParams) -> Tensor:
+        with torch.no_grad():
+            return goat(q.betas, q.full_pose(), q.transl, q.scale()).vertices[0].mean(dim=0)
+
+    before = centroid(p)
+    turn = Rotation.from_rotvec(np.radians(degrees) * np.asarray(up, float))
+    orient = turn * Rotation.from_rotvec(p.orient[0].double().numpy())
+    p.orient[0] = torch.as_tensor(orient.as_rotvec(), dtype=p.orient.dtype)
+    p.transl += before - centroid(p)
+    return p

@@ -1,0 +1,103 @@
+"""How sure a single-view fit's measurements are: the standard deviation (mm) of each of the six
+measures, from the Laplace approximation over the shape (betas, log scale) given the frames' depth
+residuals, and the model error that the views cannot tell (:data:`MODEL_ERROR_MM`).
+
+Jacobians are numpy float64: the measurements' (6, K + 1) in mm per unit of (betas, log scale), the
+depth residuals' (P, K + 1) in metres per unit, for K betas and P point-to-plane pairs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from goatlab.fit.frame_terms import FrameTerms
+from goatlab.fit.losses import Pairs
+from goatlab.fit.optimise import FitParams
+from goatlab.fit.subset import SubsetGoat
+from goatlab.measure.goat import measure_model_mesh
+from goatlab.measure.measurements import MEASUREMENT_KEYS
+from goatlab.model.model_file import ModelData
+
+# Per-measure error of single-frame fits that the posterior does not see (the unseen far side,
+# detail outside the shape space), added in quadrature: the RMS error of 18 cold single-frame fits
+# of 3 in-family does (standing, walking, head lowering; side and oblique at 1.5-2.5 m; herd seed 7,
+# which the benchmark's default seed does not draw). Re-measure after changing the fit.
+MODEL_ERROR_MM = {"body_length": 10.5, "body_height": 6.0, "hip_height": 10.5, "chest_width": 16.5,
+                  "hip_width": 17.5, "chest_girth": 28.5}  # fmt: skip
+TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)
+
+
+def measurement_jacobian(data: ModelData) -> np.ndarray:
+    """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat (nearly linear)."""
+    base = data.v_template.astype(float)
+    m0 = _measure_vector(data, base)
+    cols = [(_measure_vector(data, base + 0.1 * data.shapedirs[:, :, k]) - m0) / 0.1 for k in range(data.num_betas)]
+    cols.append((_measure_vector(data, base * np.exp(0.01)) - m0) / 0.01)
+    return np.stack(cols, axis=1)
+
+
+def measurement_std(
+    goat: SubsetGoat, frames: Sequence[tuple[FitParams, FrameTerms]], chamfer_mm: float, dm: np.ndarray,
+    model_error: dict[str, float] | None = None,
+) -> dict[str, float]:  # fmt: skip
+    """Standard deviation (mm) of each measure of a shape seen in ``frames`` (one, or a sequence's
+    keyframes sharing their betas and scale) on ``goat``'s subset, whose fit left ``chamfer_mm`` of
+    residual; ``dm`` the measurement Jacobian (:func:`measurement_jacobian`).
+
+    Two parts in quadrature: the Laplace approximation over (betas, log scale) given the depth
+    residuals of every frame (their own RMS as the noise) and the N(0, 1) shape prior; and what
+    the views cannot tell, the measured model error (:data:`MODEL_ERROR_MM`, or ``model_error``),
+    grown in proportion to the residual past :data:`TYPICAL_CHAMFER_MM`: a goat the shape space
+    cannot express leaves a larger residual, and its measures are off by more.
+    """
+    k = goat.model.num_betas
+    model_error = MODEL_ERROR_MM if model_error is None else model_error
+    misfit = max(1.0, chamfer_mm / TYPICAL_CHAMFER_MM) if np.isfinite(chamfer_mm) else np.inf
+    info = np.diag(np.r_[np.ones(k), np.full(1, 1 / 0.05**2)])  # the prior's information
+    used = 0
+    for params, terms in frames:
+        pairs = terms.s2m
+        if pairs is None or len(pairs.vertex) < 20:
+            continue
+        jac, r = residual_jacobian(goat, params, pairs)
+        noise = max(float(np.sqrt((r**2).mean())), 1e-3)
+        info += jac.T @ jac / noise**2
+        used += 1
+    if not used:
+        return {key: float("nan") for key in MEASUREMENT_KEYS}
+    var = np.einsum("mi,ij,mj->m", dm, np.linalg.inv(info), dm)
+    return {key: float(np.sqrt(v + (model_error[key] * misfit) ** 2)) for key, v in zip(MEASUREMENT_KEYS, var)}
+
+
+def residual_jacobian(goat: SubsetGoat, params: FitParams, pairs: Pairs) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K + 1) d residual / d (betas, log scale) of the point-to-plane pairs, and the (P,) residuals (m).
+
+    At a fixed pose the skinned vertices are affine in the betas (the rest shape and the joints
+    are linear in them, the joints' rotations fixed), so each beta's column is the exact
+    difference of one unit step, all K steps in one batched forward pass; the log scale's column
+    is the vertices less the translation. The same as forward-mode autodiff to float rounding
+    (``tests/test_placement_fast.py``), without the ~1 s import of ``torch._dynamo`` that autodiff's
+    forward mode pulls in through the skinning's decompositions.
+    """
+    k = goat.model.num_betas
+    ids = torch.as_tensor(pairs.vertex)
+    with torch.no_grad():
+        betas = params.betas[:, :k].repeat(k + 1, 1)
+        betas[1:] += torch.eye(k, dtype=betas.dtype)
+        out = goat(betas, params.full_pose().expand(k + 1, -1, -1), params.transl.expand(k + 1, -1),
+                   params.scale().expand(k + 1, -1))  # fmt: skip
+        v = out.vertices[:, ids].double()  # (K + 1, P, 3)
+        normal, target = pairs.normal.double(), pairs.target.double()
+        r = ((v[0] - target) * normal).sum(dim=1)
+        d_betas = ((v[1:] - v[:1]) * normal).sum(dim=2).T
+        d_scale = ((v[0] - params.transl.double()) * normal).sum(dim=1, keepdim=True)
+    return torch.cat([d_betas, d_scale], dim=1).numpy(), r.numpy()
+
+
+def _measure_vector(model_data: ModelData, vertices: np.ndarray) -> np.ndarray:
+    """(6,) the measurements (mm) of a rest-pose mesh's ``vertices`` (N, 3) metres, in their order."""
+    m = measure_model_mesh(model_data, vertices)
+    return np.array(list(m.as_dict().values()))

@@ -19,11 +19,11 @@ from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.ground import GroundPlane, fit_ground_plane
 from goatlab.capture.segment import segment_goat
 from goatlab.eval.frame_metrics import zbuffer
-from goatlab.fit.result import RGBDFit
 from goatlab.io.errors import GoatlabInputError
 
 if TYPE_CHECKING:
     from goatlab.fit.keypoints2d import Keypoints2D
+    from goatlab.fit.result import RGBDFit
 
 
 @dataclasses.dataclass

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from goatlab.capture import (
-    FENCE_ID, GOAT_ID, Raycaster, Scene, corridor_cameras, corridor_scene, edge_crossings, fov_mask, goat_mask,
-    patch_noise, simulate_depth,
+from goatlab.capture import edge_crossings, patch_noise
+from goatlab.capture.sim import (
+    FENCE_ID, GOAT_ID, Raycaster, Scene, corridor_cameras, corridor_scene, fov_mask, goat_mask, simulate_depth,
 )  # fmt: skip
-from goatlab.capture.validation import (
+from goatlab.capture.sim.validation import (
     AZURE_EDGES, AZURE_LAG1, AZURE_NOISE, box_and_wall_scene, plane_noise, plane_scene,
 )  # fmt: skip
 from goatlab.model import GoatModel

@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from goatlab.capture import FLOOR_ID, GOAT_ID, Camera, Raycaster, Scene, SceneObject
+from goatlab.capture import Camera
 from goatlab.capture.fusion import fuse_depth_views, fuse_to_points
+from goatlab.capture.sim import FLOOR_ID, GOAT_ID, Raycaster, Scene, SceneObject
 from goatlab.eval.metrics import accuracy_stats
 from goatlab.model import DEFAULT_MODEL_PATH, load_model
 

@@ -44,7 +44,7 @@ import numpy as np
 import torch
 import trimesh
 
-from goatlab.capture.sensor import SensorParams
+from goatlab.capture.sim.sensor import SensorParams
 from goatlab.eval import metrics as M
 from goatlab.fit.joint import Keyframes, fit_sequence_shape
 from goatlab.fit.rgbd import FrameFitter

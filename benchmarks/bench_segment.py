@@ -22,11 +22,10 @@ import numpy as np
 import trimesh
 from threadpoolctl import threadpool_limits
 
-from goatlab.capture import (
-    Raycaster, corridor_cameras, corridor_scene, goat_mask, read_cameras, read_frame, simulate_depth,
-)  # fmt: skip
+from goatlab.capture import read_cameras, read_frame
 from goatlab.capture.ground import fit_ground_plane
 from goatlab.capture.segment import segment_goat
+from goatlab.capture.sim import Raycaster, corridor_cameras, corridor_scene, goat_mask, simulate_depth
 from goatlab.io.errors import GoatlabInputError
 
 sys.path.insert(0, str(Path(__file__).parent))

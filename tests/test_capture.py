@@ -14,34 +14,14 @@ import trimesh
 from scipy import ndimage
 
 from goatlab.capture import (
-    FENCE_ID,
-    GOAT_CENTRE,
-    GOAT_ID,
-    WALL_ID,
-    Camera,
-    CorridorLayout,
-    Intrinsics,
-    Raycaster,
-    RGBDFrame,
-    Scene,
-    SensorParams,
-    azure_nfov_unbinned,
-    corridor_cameras,
-    corridor_scene,
-    edge_crossings,
-    fov_mask,
-    goat_mask,
-    invalid_fraction_by_bin,
-    patch_noise,
-    quantisation,
-    read_cameras,
-    read_frame,
-    render_view,
-    simulate_depth,
-    write_cameras,
-    write_frame,
+    Camera, Intrinsics, RGBDFrame, azure_nfov_unbinned, edge_crossings, invalid_fraction_by_bin, patch_noise,
+    quantisation, read_cameras, read_frame, write_cameras, write_frame,
 )  # fmt: skip
-from goatlab.capture.validation import (
+from goatlab.capture.sim import (
+    FENCE_ID, GOAT_CENTRE, GOAT_ID, WALL_ID, CorridorLayout, Raycaster, Scene, SensorParams, corridor_cameras,
+    corridor_scene, fov_mask, goat_mask, render_view, simulate_depth,
+)  # fmt: skip
+from goatlab.capture.sim.validation import (
     AZURE_EDGES,
     AZURE_NOISE,
     FOV_FRACTION,

@@ -18,14 +18,14 @@ import pytest
 import trimesh
 
 from goatlab.annotate.dataset import find_scans
-from goatlab.capture import Raycaster, amplitude, corridor_cameras, corridor_scene, fov_mask
-from goatlab.capture.board_render import BoardTexture, board_object, print_board
 from goatlab.capture.cameras import azure_nfov_unbinned, read_cameras
 from goatlab.capture.charuco import BoardSpec, board_pose, detect_board
 from goatlab.capture.fuse_recordings import FuseConfig, fuse_recordings
-from goatlab.capture.mkv_writer import ImuSample, KinectMkvWriter, RecordingInfo, calibration_json
 from goatlab.capture.recording import open_recording
 from goatlab.capture.rig import Rig, read_rig
+from goatlab.capture.sim import Raycaster, amplitude, corridor_cameras, corridor_scene, fov_mask
+from goatlab.capture.sim.board_render import BoardTexture, board_object, print_board
+from goatlab.capture.sim.mkv_writer import ImuSample, KinectMkvWriter, RecordingInfo, calibration_json
 from goatlab.capture.sync import synchronise
 from goatlab.cli import main
 from goatlab.eval.metrics import accuracy_stats

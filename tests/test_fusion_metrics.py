@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from goatlab.capture import Camera, Intrinsics, Raycaster, Scene, SceneObject
+from goatlab.capture import Camera, Intrinsics
 from goatlab.capture.fusion import depth_to_points, fuse_depth_views, fuse_to_points
+from goatlab.capture.sim import Raycaster, Scene, SceneObject
 from goatlab.eval import metrics
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS

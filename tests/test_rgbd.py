@@ -15,6 +15,7 @@ from shared_data import need_third_party
 
 from goatlab.capture.cameras import azure_nfov_unbinned
 from goatlab.capture.frames import RGBDFrame
+from goatlab.capture.sim.corridor import GOAT_CENTRE
 from goatlab.eval import metrics as M
 from goatlab.fit.fit_dir import FitSource, read_fit_dir
 from goatlab.fit.joint import Keyframes, ShapeRefiner, fit_sequence_shape
@@ -27,7 +28,6 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model import GoatModel
 from goatlab.synth.herd import sample_herd
-from goatlab.capture.corridor import GOAT_CENTRE
 from goatlab.synth.single_view import single_view_cases
 
 

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from goatlab.capture import (
-    Camera, Intrinsics, Raycaster, Scene, SceneObject, corridor_cameras, corridor_scene, goat_mask, read_cameras,
-    read_frame, simulate_depth,
-)  # fmt: skip
+from goatlab.capture import Camera, Intrinsics, read_cameras, read_frame
 from goatlab.capture.ground import NoGroundPlane, fit_ground_plane
 from goatlab.capture.recording import open_recording
 from goatlab.capture.segment import (
     BadDepth, NoGoatInView, PersonInView, SegmentParams, WrongIntrinsics, segment_goat,
+)  # fmt: skip
+from goatlab.capture.sim import (
+    Raycaster, Scene, SceneObject, corridor_cameras, corridor_scene, goat_mask, simulate_depth,
 )  # fmt: skip
 from goatlab.io.errors import GoatlabInputError
 

@@ -1,13 +1,27 @@
-"""Capture: cameras, the corridor rig, ray-cast rendering, the depth-sensor model, RGBD frame folders.
+"""Capture: the real-recording pipeline, from Azure Kinect recordings or frame folders to frames, rigs and scans.
 
-Typical use (synthetic frames of a goat in the corridor)::
+Modules:
 
-    scene = corridor_scene(goat_mesh)
-    raycaster = Raycaster(scene)
-    for camera in corridor_cameras():
-        view = raycaster.render(camera)
-        depth_mm = simulate_depth(view, rng)
-        write_frame(out / camera.name, depth_mm, view.color, camera.intrinsics, goat_mask(view))
+- :mod:`~goatlab.capture.cameras`: pinhole intrinsics (projection, back-projection), cameras, ``cameras.json``;
+- :mod:`~goatlab.capture.frames`: RGBD frame folders (read, write);
+- :mod:`~goatlab.capture.recording`: Azure Kinect ``.mkv`` recordings, read with PyAV (no SDK);
+- :mod:`~goatlab.capture.sources`: every way frames come in (a folder, a recording, a plugin's camera);
+- :mod:`~goatlab.capture.pacing`: frames at a live sensor's rate;
+- :mod:`~goatlab.capture.ground`, :mod:`~goatlab.capture.segment`: the floor and the goat in a depth frame;
+- :mod:`~goatlab.capture.charuco`, :mod:`~goatlab.capture.sync`, :mod:`~goatlab.capture.background`,
+  :mod:`~goatlab.capture.calibrate`, :mod:`~goatlab.capture.rig`: calibrating a multi-Kinect rig;
+- :mod:`~goatlab.capture.fusion`, :mod:`~goatlab.capture.fuse_recordings`: calibrated views to scans;
+- :mod:`~goatlab.capture.depth_stats`: noise, quantisation and edge statistics of any depth image.
+
+The simulator (corridor scene, ray casting, the depth-sensor model, the Kinect ``.mkv`` writer) lives in
+:mod:`goatlab.capture.sim`; nothing here imports it.
+
+Typical use (the goat in a recorded frame)::
+
+    with open_source("walk.mkv") as source:
+        for named in source:
+            goat = segment_goat(named.frame.depth, named.frame.intrinsics)
+            points_m = goat.points  # (N, 3) camera frame, metres
 """
 
 from goatlab.capture.cameras import (
@@ -21,7 +35,6 @@ from goatlab.capture.cameras import (
     write_cameras,
     write_intrinsics,
 )
-from goatlab.capture.corridor import GOAT_CENTRE, CorridorLayout, corridor_cameras, corridor_scene, goat_coat_colors
 from goatlab.capture.depth_stats import (
     EdgeStats,
     PatchNoise,
@@ -31,25 +44,9 @@ from goatlab.capture.depth_stats import (
     quantisation,
 )
 from goatlab.capture.frames import RGBDFrame, read_frame, write_frame
-from goatlab.capture.raycast import Raycaster, RenderedView, render_view
-from goatlab.capture.scene import FENCE_ID, FLOOR_ID, GOAT_ID, NO_OBJECT, WALL_ID, Scene, SceneObject
-from goatlab.capture.sensor import (
-    AZURE_FOV_POLYGON,
-    SensorParams,
-    amplitude,
-    fov_mask,
-    goat_mask,
-    invalid_probability,
-    noise_sigma_m,
-    simulate_depth,
-)
 
 __all__ = [
-    "AZURE_FOV_POLYGON", "CAMERAS_FORMAT", "FENCE_ID", "FLOOR_ID", "GOAT_CENTRE", "GOAT_ID", "INTRINSICS_FORMAT",
-    "NO_OBJECT", "WALL_ID", "Camera", "CorridorLayout", "EdgeStats", "Intrinsics", "PatchNoise", "RGBDFrame",
-    "Raycaster", "RenderedView", "Scene", "SceneObject", "SensorParams", "amplitude", "azure_nfov_unbinned",
-    "corridor_cameras", "corridor_scene", "edge_crossings", "fov_mask", "goat_coat_colors", "goat_mask",
-    "invalid_fraction_by_bin", "invalid_probability", "noise_sigma_m", "patch_noise", "quantisation", "read_cameras",
-    "read_frame", "read_intrinsics", "render_view", "simulate_depth", "write_cameras", "write_frame",
-    "write_intrinsics",
+    "CAMERAS_FORMAT", "INTRINSICS_FORMAT", "Camera", "EdgeStats", "Intrinsics", "PatchNoise", "RGBDFrame",
+    "azure_nfov_unbinned", "edge_crossings", "invalid_fraction_by_bin", "patch_noise", "quantisation",
+    "read_cameras", "read_frame", "read_intrinsics", "write_cameras", "write_frame", "write_intrinsics",
 ]  # fmt: skip

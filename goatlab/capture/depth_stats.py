@@ -1,6 +1,6 @@
 """Statistics of depth images, by the methods that measured the real Azure Kinect DK figures the sensor model fits.
 
-The same numbers can be taken from real frames and from :func:`goatlab.capture.sensor.simulate_depth`,
+The same numbers can be taken from real frames and from :func:`goatlab.capture.sim.sensor.simulate_depth`,
 so the simulator is validated against the real sensor with one yardstick:
 
 - :func:`patch_noise`: median std of the z-residuals of fully valid 7x7 patches after a plane fit

@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from goatlab.capture import Camera, Raycaster, corridor_cameras, corridor_scene, goat_mask, simulate_depth, write_cameras, write_frame
+from goatlab.capture import Camera, write_cameras, write_frame
 from goatlab.capture.fusion import fuse_depth_views
-from goatlab.capture.raycast import RenderedView
+from goatlab.capture.sim import Raycaster, corridor_cameras, corridor_scene, goat_mask, simulate_depth
+from goatlab.capture.sim.raycast import RenderedView
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.landmarks import Landmark, LandmarkSet, write_landmarks
 from goatlab.io.meshes import save_mesh

@@ -19,10 +19,10 @@ import numpy as np
 import trimesh
 
 from goatlab.capture.cameras import Camera
-from goatlab.capture.corridor import corridor_scene
 from goatlab.capture.frames import RGBDFrame
-from goatlab.capture.raycast import Raycaster
-from goatlab.capture.sensor import SensorParams, goat_mask, simulate_depth
+from goatlab.capture.sim.corridor import corridor_scene
+from goatlab.capture.sim.raycast import Raycaster
+from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.girth import chest_loop, plane_frame
 

@@ -3,7 +3,7 @@
 Besides the dataset (:mod:`goatlab.synth.dataset`, made with one fixed rig for every goat), ``OUT/recordings/``
 holds:
 
-- ``<camera>.mkv``: each camera's recording of the session (:mod:`goatlab.capture.mkv_writer`): first
+- ``<camera>.mkv``: each camera's recording of the session (:mod:`goatlab.capture.sim.mkv_writer`): first
   :attr:`RecordingConfig.background_captures` captures of the empty corridor, then every dataset frame
   as one capture, goat after goat with a gap of :attr:`RecordingConfig.gap_s` between goats' passes;
 - ``calibration/<camera>.mkv``: the calibration sequence, a ChArUco board carried through the corridor
@@ -33,13 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
-from goatlab.capture.board_render import BoardTexture, board_object, print_board
 from goatlab.capture.cameras import Camera, Intrinsics, write_cameras
 from goatlab.capture.charuco import BoardSpec
-from goatlab.capture.corridor import corridor_cameras, corridor_scene
-from goatlab.capture.mkv_writer import ImuSample, KinectMkvWriter, RecordingInfo, calibration_json
-from goatlab.capture.raycast import Raycaster, RenderedView
-from goatlab.capture.sensor import amplitude, fov_mask, simulate_depth
+from goatlab.capture.sim.board_render import BoardTexture, board_object, print_board
+from goatlab.capture.sim.corridor import corridor_cameras, corridor_scene
+from goatlab.capture.sim.mkv_writer import ImuSample, KinectMkvWriter, RecordingInfo, calibration_json
+from goatlab.capture.sim.raycast import Raycaster, RenderedView
+from goatlab.capture.sim.sensor import amplitude, fov_mask, simulate_depth
 from goatlab.io.atomic import atomic_write_text
 from goatlab.model.model_file import ModelData
 from goatlab.synth.dataset import SynthConfig, write_dataset

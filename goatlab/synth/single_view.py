@@ -18,11 +18,11 @@ import numpy as np
 import trimesh
 
 from goatlab.capture.cameras import Camera
-from goatlab.capture.corridor import GOAT_CENTRE, corridor_scene
 from goatlab.capture.frames import RGBDFrame, write_frame
+from goatlab.capture.sim.corridor import GOAT_CENTRE, corridor_scene
+from goatlab.capture.sim.raycast import Raycaster
+from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.capture.sources import NamedFrame
-from goatlab.capture.raycast import Raycaster
-from goatlab.capture.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements

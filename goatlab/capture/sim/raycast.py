@@ -4,7 +4,7 @@ One ray per pixel centre (:meth:`Intrinsics.pixel_rays`), first hit by Embree (e
 behind trimesh's ``ray_pyembree``, called directly: float32, vertices centred on the scene for
 precision); the hit distance and barycentric coordinates are then recomputed in
 float64 (Moller-Trumbore on the hit triangle), so a rendered plane is exact to ~1e-12 m and the only
-depth noise is the sensor model's (:mod:`goatlab.capture.sensor`).
+depth noise is the sensor model's (:mod:`goatlab.capture.sim.sensor`).
 
 Colour is registered to the depth image (same camera, same size), as in an RGBD frame folder:
 Lambertian shading of the albedo under a fixed barn light from above plus an ambient term.
@@ -20,7 +20,7 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from goatlab.capture.cameras import Camera, Intrinsics
-from goatlab.capture.scene import NO_OBJECT, Scene
+from goatlab.capture.sim.scene import NO_OBJECT, Scene
 
 LIGHT_DIRECTION = (0.3, -0.2, 1.0)  # world direction toward the (distant) light, normalised on use
 AMBIENT = 0.35  # fraction of the albedo seen in full shadow

@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from goatlab.capture.cameras import Camera, Intrinsics
-from goatlab.capture.scene import FENCE_ID, FLOOR_ID, GOAT_ID, WALL_ID, Scene, SceneObject
+from goatlab.capture.sim.scene import FENCE_ID, FLOOR_ID, GOAT_ID, WALL_ID, Scene, SceneObject
 
 GOAT_CENTRE = (0.0, 0.0, 0.5)
 

@@ -40,8 +40,8 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from goatlab.capture.raycast import RenderedView
-from goatlab.capture.scene import GOAT_ID
+from goatlab.capture.sim.raycast import RenderedView
+from goatlab.capture.sim.scene import GOAT_ID
 
 # The measured FOV of the NFOV unbinned mode, pixel vertices in a 640 x 576 image.
 AZURE_FOV_POLYGON: tuple[tuple[int, int], ...] = (

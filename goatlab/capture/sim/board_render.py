@@ -1,7 +1,7 @@
 """A textured ChArUco board in the simulator: the plate as a scene object, and its printed face in the
 colour and IR images of a render.
 
-The ray caster gives, per pixel, the exact depth of the first hit (:mod:`goatlab.capture.raycast`), so
+The ray caster gives, per pixel, the exact depth of the first hit (:mod:`goatlab.capture.sim.raycast`), so
 a pixel that hits the plate's front face has the hit point ``ray * depth``; in the board frame its
 (x, y) is the texture coordinate. The printed image is sampled there from a mip-map pyramid, at the
 level whose texel matches the pixel's footprint on the board (no aliasing of the small marker cells
@@ -19,8 +19,8 @@ import numpy as np
 import trimesh
 
 from goatlab.capture.charuco import BoardSpec, board_image
-from goatlab.capture.raycast import AMBIENT, LIGHT_DIRECTION, RenderedView
-from goatlab.capture.scene import BOARD_ID, SceneObject
+from goatlab.capture.sim.raycast import AMBIENT, LIGHT_DIRECTION, RenderedView
+from goatlab.capture.sim.scene import BOARD_ID, SceneObject
 
 INK, PAPER = 0.05, 0.88  # albedo (colour and near-IR) of the print
 PLATE_RGB, PLATE_IR = (0.6, 0.6, 0.6), 0.6  # the plate's edges and back

@@ -20,7 +20,7 @@ GOAT_ID = 1
 FLOOR_ID = 2
 FENCE_ID = 3
 WALL_ID = 4
-BOARD_ID = 5  # a calibration board (goatlab.capture.board_render)
+BOARD_ID = 5  # a calibration board (goatlab.capture.sim.board_render)
 
 
 @dataclasses.dataclass(eq=False)
@@ -34,7 +34,7 @@ class SceneObject:
         albedo: (3,) float RGB in [0, 1] for the whole mesh, or (N, 3) per vertex (N = mesh vertices);
             uint8 input (0-255) is converted.
         ir_reflectivity: relative reflectivity at the depth camera's near-infrared wavelength (the rho of
-            :mod:`goatlab.capture.sensor`'s amplitude model; 1 = a white wall).
+            :mod:`goatlab.capture.sim.sensor`'s amplitude model; 1 = a white wall).
         smooth: interpolate vertex normals across faces (curved surfaces); False uses face normals (boxes).
     """
 

@@ -15,9 +15,9 @@ import trimesh
 
 from goatlab.capture.cameras import Camera, Intrinsics
 from goatlab.capture.depth_stats import PatchNoise, patch_noise
-from goatlab.capture.raycast import Raycaster
-from goatlab.capture.scene import WALL_ID, Scene, SceneObject
-from goatlab.capture.sensor import SensorParams, simulate_depth
+from goatlab.capture.sim.raycast import Raycaster
+from goatlab.capture.sim.scene import WALL_ID, Scene, SceneObject
+from goatlab.capture.sim.sensor import SensorParams, simulate_depth
 
 # (range m, incidence degrees, plane-fit noise mm) of the real walls.
 AZURE_NOISE: tuple[tuple[float, float, float], ...] = (

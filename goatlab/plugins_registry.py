@@ -1,12 +1,14 @@
 """Optional extensions found through Python entry points, so the library never imports them.
 
 A plugin is an entry point of the group ``goatlab.plugins`` named ``<kind>.<name>`` whose object is
-a factory (a class or function) taking keyword options. goatlab's own, installed with it from
-``plugins/`` as ``goatlab.plugins`` (``pyproject.toml``)::
+a factory (a class or function) taking keyword options. goatlab's own (``pyproject.toml``): two installed
+with it from ``plugins/`` as ``goatlab.plugins``, and the synthetic walk of :mod:`goatlab.synth`, which
+:mod:`goatlab.capture` reaches this way rather than importing the simulator::
 
     [project.entry-points."goatlab.plugins"]
     "keypoints.onnx" = "goatlab.plugins.onnx_keypoints:OnnxKeypointDetector"    # a KeypointDetector
     "source.azure_kinect" = "goatlab.plugins.pyk4a_source:AzureKinectSource"    # a FrameSource
+    "source.synthetic" = "goatlab.synth.single_view:SyntheticWalk"              # a FrameSource
 
 Kinds: ``keypoints`` (:class:`goatlab.fit.keypoints2d.KeypointDetector`) and ``source``
 (:class:`goatlab.capture.sources.FrameSource`). Another package adds plugins by declaring entry points

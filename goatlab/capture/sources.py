@@ -14,7 +14,9 @@ views, an Azure Kinect recording, or (through a plugin) a live camera.
 Every source is a :class:`FrameSource`: iterating gives :class:`NamedFrame` objects, ``close()``
 releases it, and ``with`` closes it. The sources here also have ``len()`` and :meth:`frame`; a
 live camera (the ``goatlab.plugins`` source plugins) has neither, its frames never end.
-:func:`open_source` also opens a live Azure Kinect and the synthetic walk by name.
+:func:`open_source` also opens a live Azure Kinect and the synthetic walk by name, both through the
+plugin registry (:mod:`goatlab.plugins_registry`), so the pipeline imports neither the device SDK nor
+the simulator.
 """
 
 from __future__ import annotations
@@ -170,8 +172,8 @@ def open_source(
         spec: a path (a frame folder, a synthetic frame, a folder of frame folders, a ``.mkv``
             recording: the module docstring), ``kinect`` / ``kinect:DEVICE`` for a live Azure
             Kinect (the ``source.azure_kinect`` plugin, which needs pyk4a), or ``synthetic`` for a
-            doe walking past a side camera, rendered as it is read
-            (:class:`goatlab.synth.single_view.SyntheticWalk`).
+            doe walking past a side camera, rendered as it is read (the ``source.synthetic`` plugin,
+            :class:`goatlab.synth.single_view.SyntheticWalk`).
         model: the model the synthetic doe is drawn from (default: the shipped one).
         frames, seed: the synthetic walk's length and doe.
 
@@ -181,10 +183,7 @@ def open_source(
             frame folders are refused when read.
     """
     if str(spec) == SYNTHETIC and not Path(spec).exists():
-        from goatlab.model import DEFAULT_MODEL_PATH, load_model
-        from goatlab.synth.single_view import SyntheticWalk  # synth renders with capture: import late
-
-        return SyntheticWalk(model if model is not None else load_model(DEFAULT_MODEL_PATH), frames, seed)
+        return load_plugin("source", SYNTHETIC, model=model, frames=frames, seed=seed)
     device = camera_device(spec)
     if device is not None:
         return load_plugin("source", "azure_kinect", device_id=device)

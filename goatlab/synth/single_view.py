@@ -26,6 +26,7 @@ from goatlab.capture.sources import NamedFrame
 from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
+from goatlab.model import DEFAULT_MODEL_PATH, load_model
 from goatlab.model.model_file import ModelData
 from goatlab.synth.herd import SyntheticGoat, rest_mesh, sample_herd, template_correspondence
 from goatlab.synth.sequences import PosedFrame, pose_goat, sequence
@@ -190,13 +191,18 @@ class SyntheticWalk:
     side camera (:func:`single_view_cases`), each frame rendered when first asked for and kept, so a
     second pass replays the same frames at once.
 
+    It is the ``source.synthetic`` plugin (``pyproject.toml``), which
+    :func:`goatlab.capture.sources.open_source` opens for the source ``synthetic``.
+
     Args:
-        model: the model the doe is drawn from.
+        model: the model the doe is drawn from (None: the shipped one).
         frames: frames of the walk (one stride cycle over all of them).
         seed: the doe, the camera and the sensor noise.
     """
 
-    def __init__(self, model: ModelData, frames: int, seed: int = 0) -> None:
+    def __init__(self, model: ModelData | None = None, frames: int = 12, seed: int = 0) -> None:
+        if model is None:
+            model = load_model(DEFAULT_MODEL_PATH)
         self.description = f"synthetic doe walking past a side camera ({frames} frames, seed {seed})"
         rng = np.random.default_rng(seed)
         self._cases = single_view_cases(model, sample_herd(1, rng, model), ["walking"], frames, rng, views=["side"])

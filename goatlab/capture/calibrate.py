@@ -288,7 +288,7 @@ def static_cloud(background_mm: np.ndarray, intrinsics: Intrinsics) -> o3d.geome
     """A camera's static scene as an Open3D cloud in its own frame: 1 cm voxels, normals toward the camera."""
     z = background_mm.astype(np.float64) * 1e-3
     ok = (z > 0) & (z < ICP_DEPTH_MAX_M)
-    pts = intrinsics.pixel_rays()[ok] * z[ok][:, None]
+    pts = intrinsics.unproject(z, ok)
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(ICP_VOXEL_M)
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * ICP_VOXEL_M, max_nn=30))
     cloud.orient_normals_towards_camera_location(np.zeros(3))

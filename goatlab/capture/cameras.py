@@ -20,6 +20,7 @@ Files (``intrinsics.json`` in each RGBD frame folder, ``cameras.json`` in each s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -135,20 +136,34 @@ class Intrinsics:
         z = np.where(p[:, 2] > 0, p[:, 2], np.nan)
         return np.stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy], axis=1)
 
-    def unproject(self, depth_m: np.ndarray) -> np.ndarray:
-        """Back-project a depth image to camera-frame points.
+    def unproject(self, depth_m: np.ndarray, pixels: np.ndarray | None = None) -> np.ndarray:
+        """Back-project a depth image to camera-frame points: the point of a pixel is its depth times its
+        ray (:meth:`pixel_rays`). Every back-projection in goatlab is this one.
 
         Args:
             depth_m: (H, W) float, depth along the optical axis (z), metres; 0, negative or non-finite = none.
+            pixels: optional (H, W) bool, the pixels wanted (e.g. those with a reading).
 
         Returns:
-            (H, W, 3) float, camera frame, metres; NaN where there is no depth.
+            (H, W, 3) float, camera frame, metres; NaN where there is no depth. With ``pixels``, (N, 3)
+            for its N selected pixels in row-major order (as ``np.nonzero(pixels)`` lists them).
         """
         depth = np.asarray(depth_m, dtype=np.float64)
         if depth.shape != self.shape:
             raise GoatlabInputError(f"depth image is {depth.shape}, intrinsics say {self.shape}")
+        rays = _cached_pixel_rays(self)
+        if pixels is not None:
+            rays, depth = rays[pixels], depth[pixels]
         z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
-        return self.pixel_rays() * z[..., None]
+        return rays * z[..., None]
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
+    """:meth:`Intrinsics.pixel_rays`, kept for the next frame of the same camera (read-only)."""
+    rays = intrinsics.pixel_rays()
+    rays.flags.writeable = False
+    return rays
 
 
 def azure_nfov_unbinned() -> Intrinsics:

@@ -112,10 +112,8 @@ def segment_goat(
     for n, f in frames.items():
         fg = foreground(f.frame.depth, backgrounds[n])
         rows, cols = np.nonzero(fg)
-        z = f.frame.depth[rows, cols] * 1e-3
-        rays = f.frame.intrinsics.pixel_rays()[rows, cols]
         pose = cameras[n].camera_to_world
-        world = (rays * z[:, None]) @ pose[:3, :3].T + pose[:3, 3]
+        world = f.frame.intrinsics.unproject(f.frame.depth * 1e-3, fg) @ pose[:3, :3].T + pose[:3, 3]
         above = world[:, 2] > cfg.floor_clearance_m
         points.append(world[above])
         owners.append((n, rows[above], cols[above]))

@@ -5,8 +5,8 @@ A view is a tuple ``(depth_mm, color, intrinsics, camera_to_world)``:
 - ``depth_mm``: (H, W) uint16 depth in millimetres along the camera's z axis, 0 = no reading
   (an RGBD frame folder's ``depth.png``, :mod:`goatlab.capture.frames`);
 - ``color``: (H, W, 3) uint8 RGB registered to the depth image, or ``None``;
-- ``intrinsics``: ``(fx, fy, cx, cy, width, height)`` in pixels, or any object with those attributes;
-  pixel ``(u, v)`` (column, row, integers at pixel centres) sees the ray ``((u - cx) / fx, (v - cy) / fy, 1)``;
+- ``intrinsics``: the depth image's :class:`goatlab.capture.cameras.Intrinsics` (pixel centres at integer
+  coordinates; its :meth:`~goatlab.capture.cameras.Intrinsics.unproject` back-projects the readings);
 - ``camera_to_world``: (4, 4) rigid transform from the OpenCV camera frame (x right, y down, z forward)
   to the world frame, metres.
 
@@ -27,7 +27,6 @@ noise, e.g. flying pixels along depth edges).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 import open3d as o3d
@@ -35,9 +34,10 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import trimesh
 
+from goatlab.capture.cameras import Intrinsics
 from goatlab.io.errors import GoatlabInputError
 
-View = tuple[np.ndarray, np.ndarray | None, Any, np.ndarray]
+View = tuple[np.ndarray, np.ndarray | None, Intrinsics, np.ndarray]
 
 DEPTH_SCALE = 1000.0  # depth image units per metre (millimetres)
 
@@ -139,7 +139,7 @@ def fuse_to_points(
 
 def depth_to_points(
     depth_mm: np.ndarray,
-    intrinsics: Any,
+    intrinsics: Intrinsics,
     camera_to_world: np.ndarray,
     mask: np.ndarray | None = None,
     depth_max: float = 3.0,
@@ -148,7 +148,7 @@ def depth_to_points(
 
     Args:
         depth_mm: (H, W) uint16 depth, millimetres, 0 = no reading.
-        intrinsics: ``(fx, fy, cx, cy, width, height)`` or an object with those attributes, pixels.
+        intrinsics: the depth image's.
         camera_to_world: (4, 4) OpenCV camera to world transform, metres.
         mask: optional (H, W) mask, non-zero = keep.
         depth_max: readings beyond this range, metres, are dropped.
@@ -166,7 +166,7 @@ def depth_to_points(
 
 def _checked_views(
     views: Sequence[View], masks: Sequence[np.ndarray | None] | None, depth_max: float
-) -> list[tuple[np.ndarray, np.ndarray | None, tuple[float, ...], np.ndarray]]:
+) -> list[View]:
     """The validated views with a reading in range, depth masked; colour kept only if every view has one."""
     if len(views) == 0:
         raise GoatlabInputError("depth fusion: no views given")
@@ -194,16 +194,20 @@ def _has_reading(depth: np.ndarray, depth_max: float) -> bool:
     return bool(((depth > 0) & (depth <= depth_max * DEPTH_SCALE)).any())
 
 
-def _check_view(view: View, i: int) -> tuple[np.ndarray, np.ndarray | None, tuple[float, ...], np.ndarray]:
-    """One view as (depth uint16, colour uint8 or None, intrinsics tuple, float64 camera_to_world)."""
+def _check_view(view: View, i: int) -> View:
+    """One view as (depth uint16, colour uint8 or None, intrinsics, float64 camera_to_world)."""
     try:
         depth, color, intrinsics, camera_to_world = view
     except (TypeError, ValueError):
         raise GoatlabInputError(
             f"depth fusion: view {i} must be (depth_mm, color, intrinsics, camera_to_world)"
         ) from None
-    intr = _intrinsics(intrinsics, i)
-    width, height = int(intr[4]), int(intr[5])
+    if not isinstance(intrinsics, Intrinsics):
+        raise GoatlabInputError(
+            f"depth fusion: view {i} intrinsics must be goatlab.capture.cameras.Intrinsics, "
+            f"got {type(intrinsics).__name__}"
+        )
+    height, width = intrinsics.shape
     depth = np.asarray(depth)
     if depth.dtype != np.uint16 or depth.shape != (height, width):
         raise GoatlabInputError(
@@ -217,25 +221,7 @@ def _check_view(view: View, i: int) -> tuple[np.ndarray, np.ndarray | None, tupl
                 f"depth fusion: view {i} colour must be uint8 RGB of shape ({height}, {width}, 3), "
                 f"got {color.dtype} {color.shape}"
             )
-    return depth, color, intr, _rigid(camera_to_world, i)
-
-
-def _intrinsics(intrinsics: Any, i: int) -> tuple[float, ...]:
-    """``(fx, fy, cx, cy, width, height)`` from a sequence or an object with those attributes."""
-    names = ("fx", "fy", "cx", "cy", "width", "height")
-    if all(hasattr(intrinsics, n) for n in names):
-        intrinsics = [getattr(intrinsics, n) for n in names]
-    try:
-        values = tuple(float(x) for x in intrinsics)
-    except (TypeError, ValueError):
-        values = ()
-    if len(values) != 6 or not np.isfinite(values).all():
-        raise GoatlabInputError(f"depth fusion: view {i} intrinsics must be (fx, fy, cx, cy, width, height)")
-    if min(values[:2]) <= 0 or min(values[4:]) < 1 or values[4] != int(values[4]) or values[5] != int(values[5]):
-        raise GoatlabInputError(
-            f"depth fusion: view {i} intrinsics need positive fx, fy and whole width, height, got {values}"
-        )
-    return values
+    return depth, color, intrinsics, _rigid(camera_to_world, i)
 
 
 def _rigid(camera_to_world: np.ndarray, i: int) -> np.ndarray:
@@ -265,7 +251,7 @@ def _masked_depth(depth: np.ndarray, mask: np.ndarray | None, i: int) -> np.ndar
 
 
 def _integrate(
-    views: list[tuple[np.ndarray, np.ndarray | None, tuple[float, ...], np.ndarray]],
+    views: list[View],
     voxel: float,
     truncation: float,
     depth_max: float,
@@ -287,8 +273,8 @@ def _integrate(
         device=o3d.core.Device("CPU:0"),
     )
     multiplier = truncation / voxel
-    for depth, color, (fx, fy, cx, cy, _, _), camera_to_world in views:
-        intr = o3d.core.Tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], o3d.core.float64)
+    for depth, color, intrinsics, camera_to_world in views:
+        intr = o3d.core.Tensor(intrinsics.matrix, o3d.core.float64)
         extr = o3d.core.Tensor(np.linalg.inv(camera_to_world))
         depth_img = o3d.t.geometry.Image(o3d.core.Tensor(np.ascontiguousarray(depth)))
         blocks = grid.compute_unique_block_coordinates(depth_img, intr, extr, DEPTH_SCALE, depth_max, multiplier)
@@ -356,15 +342,12 @@ def _rgba(colors01: np.ndarray) -> np.ndarray:
 def _back_project(
     depth: np.ndarray,
     color: np.ndarray | None,
-    intrinsics: tuple[float, ...],
+    intrinsics: Intrinsics,
     camera_to_world: np.ndarray,
     depth_max: float,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """World points (N, 3) metres of the valid pixels, and their (N, 3) uint8 colours (or ``None``)."""
-    fx, fy, cx, cy, _, _ = intrinsics
+    """World points (N, 3) metres of the readings within ``depth_max``, and their (N, 3) uint8 colours (or ``None``)."""
     z = depth.astype(np.float64) / DEPTH_SCALE
-    v, u = np.nonzero((z > 0) & (z <= depth_max))
-    z = z[v, u]
-    cam = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=1)
-    world = cam @ camera_to_world[:3, :3].T + camera_to_world[:3, 3]
-    return world, None if color is None else color[v, u]
+    reading = (z > 0) & (z <= depth_max)
+    world = intrinsics.unproject(z, reading) @ camera_to_world[:3, :3].T + camera_to_world[:3, 3]
+    return world, None if color is None else color[reading]

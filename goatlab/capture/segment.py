@@ -43,7 +43,6 @@ intrinsics, so the floor looks right and the goat has the wrong size (usually re
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import cv2
@@ -224,7 +223,7 @@ def segment_goat(
     depth_mm = _depth_mm(depth)
     _check_intrinsics(intrinsics, depth_mm.shape)
     rows, cols = np.nonzero(depth_mm)
-    points = _pixel_rays(intrinsics)[rows, cols] * (depth_mm[rows, cols] * 1e-3)[:, None]
+    points = intrinsics.unproject(depth_mm * 1e-3, depth_mm > 0)  # in the order of (rows, cols)
     ground = fit_ground_plane(points)
     height = ground.height(points)
     keep = (height > params.floor_margin_m) & (height < params.max_height_m) & (points[:, 2] < params.max_range_m)
@@ -274,14 +273,6 @@ def _check_intrinsics(intrinsics: Intrinsics, shape: tuple[int, int]) -> None:
             f"intrinsics fx {intrinsics.fx:g}, fy {intrinsics.fy:g} give a {fov[0]:.1f} x {fov[1]:.1f} degree field "
             f"of view; depth cameras see {_FOV_DEG[0]:.0f}-{_FOV_DEG[1]:.0f} degrees (wrong focal length?)"
         )
-
-
-@functools.lru_cache(maxsize=4)
-def _pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
-    """:meth:`Intrinsics.pixel_rays`, kept for the next frame of the same camera (read-only)."""
-    rays = intrinsics.pixel_rays()
-    rays.flags.writeable = False
-    return rays
 
 
 def _supported(depth_mm: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ import numpy as np
 from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.recording import DepthRegistration, read_calibration_json
 from goatlab.capture.sources import NamedFrame
+from goatlab.closing import Closing
 from goatlab.io.errors import GoatlabInputError
 
 NOT_INSTALLED = (
@@ -27,7 +28,7 @@ NOT_INSTALLED = (
 )
 
 
-class AzureKinectSource:
+class AzureKinectSource(Closing):
     """Live frames of an Azure Kinect DK.
 
     Args:
@@ -90,9 +91,3 @@ class AzureKinectSource:
     def close(self) -> None:
         """Stop the device."""
         self._device.stop()
-
-    def __enter__(self) -> AzureKinectSource:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

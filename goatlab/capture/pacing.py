@@ -15,12 +15,13 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 
 from goatlab.capture.sources import NamedFrame
+from goatlab.closing import Closing
 
 SENSOR_FPS = 30.0  # the Azure Kinect's depth rate (NFOV unbinned): a recording is played at this
 RATE_WINDOW = 30  # arrivals whose times give the sensor rate shown
 
 
-class LatestFrames:
+class LatestFrames(Closing):
     """The newest frame of a source read at ``fps`` in a background thread (iterate to take them).
 
     Args:
@@ -80,12 +81,6 @@ class LatestFrames:
             self._cond.notify_all()
         if threading.current_thread() is not self._thread:
             self._thread.join()
-
-    def __enter__(self) -> LatestFrames:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def _read(self) -> None:
         due = time.monotonic()

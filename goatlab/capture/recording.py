@@ -40,6 +40,7 @@ import numpy as np
 
 from goatlab.capture.cameras import Intrinsics
 from goatlab.capture.frames import RGBDFrame
+from goatlab.closing import Closing
 from goatlab.io.errors import GoatlabInputError
 
 CALIBRATION_ATTACHMENT = "calibration.json"
@@ -258,7 +259,7 @@ class RecordingWarning(UserWarning):
     """A recording was read in part (it ends in a damaged or cut-off part)."""
 
 
-class Recording:
+class Recording(Closing):
     """An opened Azure Kinect recording: ``len()``, iteration and :meth:`frame` give :class:`RecordedFrame`.
 
     Use :func:`open_recording`; close with :meth:`close` or a ``with`` block.
@@ -323,12 +324,6 @@ class Recording:
     def close(self) -> None:
         """Close the file."""
         self._container.close()
-
-    def __enter__(self) -> Recording:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def _read(self, start: int, stop: int) -> Iterator[RecordedFrame]:
         """Captures ``start`` to ``stop - 1`` in order, from one pass over the file's packets."""

@@ -29,6 +29,7 @@ from typing import Protocol, runtime_checkable
 
 from goatlab.capture.frames import INTRINSICS_FILE, RGBDFrame, read_frame
 from goatlab.capture.recording import RecordedFrame, Recording, open_recording
+from goatlab.closing import Closing
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
 from goatlab.plugins_registry import load_plugin
@@ -75,7 +76,7 @@ class FrameSource(Protocol):
     def __exit__(self, *exc: object) -> None: ...
 
 
-class FolderSource:
+class FolderSource(Closing):
     """Frame folders, read one at a time as they are asked for.
 
     Args:
@@ -102,14 +103,8 @@ class FolderSource:
     def close(self) -> None:
         """Nothing to release."""
 
-    def __enter__(self) -> FolderSource:
-        return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-class RecordingSource:
+class RecordingSource(Closing):
     """The captures of an Azure Kinect recording, named by index.
 
     Args:
@@ -137,12 +132,6 @@ class RecordingSource:
     def close(self) -> None:
         """Close the recording."""
         self.recording.close()
-
-    def __enter__(self) -> RecordingSource:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 KINECT, SYNTHETIC = "kinect", "synthetic"

@@ -23,6 +23,7 @@ from goatlab.capture.sim.corridor import GOAT_CENTRE, corridor_scene
 from goatlab.capture.sim.raycast import Raycaster
 from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.capture.sources import NamedFrame
+from goatlab.closing import Closing
 from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
@@ -186,7 +187,7 @@ def write_sequence(
                        meshes) for i, posed in enumerate(motion)]  # fmt: skip
 
 
-class SyntheticWalk:
+class SyntheticWalk(Closing):
     """A frame source (``goatlab.capture.sources.FrameSource``): one synthetic doe walking past a
     side camera (:func:`single_view_cases`), each frame rendered when first asked for and kept, so a
     second pass replays the same frames at once.
@@ -223,9 +224,3 @@ class SyntheticWalk:
 
     def close(self) -> None:
         """Nothing to release (the frames are kept for the next pass)."""
-
-    def __enter__(self) -> SyntheticWalk:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

@@ -46,6 +46,7 @@ from goatlab.capture.recording import (
     DEPTH_LOCATION,
     DEPTH_MODES,
 )
+from goatlab.closing import Closing
 
 # Matroska element ids (RFC 8794 / the Matroska specification), as their encoded bytes' integer value.
 EBML, DOC_TYPE, DOC_TYPE_VERSION, DOC_TYPE_READ_VERSION = 0x1A45DFA3, 0x4282, 0x4287, 0x4285
@@ -191,7 +192,7 @@ class RecordingInfo:
     date: datetime.datetime = datetime.datetime(2026, 1, 1, tzinfo=datetime.timezone.utc)
 
 
-class KinectMkvWriter:
+class KinectMkvWriter(Closing):
     """Write one recording, capture by capture (:meth:`write_capture`), then :meth:`close`.
 
     Args:
@@ -425,12 +426,6 @@ class KinectMkvWriter:
         f.write(struct.pack(">d", float(self._last_us + frame_us) if self._cues else 0.0))
         f.close()
         return self.path
-
-    def __enter__(self) -> KinectMkvWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def calibration_json(depth: Intrinsics, color: Intrinsics | None, depth_to_color: np.ndarray, serial: str) -> str:

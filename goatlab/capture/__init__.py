@@ -25,28 +25,16 @@ Typical use (the goat in a recorded frame)::
 """
 
 from goatlab.capture.cameras import (
-    CAMERAS_FORMAT,
-    INTRINSICS_FORMAT,
-    Camera,
-    Intrinsics,
-    azure_nfov_unbinned,
-    read_cameras,
-    read_intrinsics,
-    write_cameras,
-    write_intrinsics,
-)
+    CAMERAS_FORMAT, INTRINSICS_FORMAT, Camera, Intrinsics, azure_nfov_unbinned, read_cameras, read_intrinsics,
+    write_cameras, write_intrinsics,
+)  # fmt: skip
 from goatlab.capture.depth_stats import (
-    EdgeStats,
-    PatchNoise,
-    edge_crossings,
-    invalid_fraction_by_bin,
-    patch_noise,
-    quantisation,
-)
+    EdgeCriteria, EdgeStats, PatchNoise, edge_crossings, invalid_fraction_by_bin, patch_noise, quantisation,
+)  # fmt: skip
 from goatlab.capture.frames import RGBDFrame, read_frame, write_frame
 
 __all__ = [
-    "CAMERAS_FORMAT", "INTRINSICS_FORMAT", "Camera", "EdgeStats", "Intrinsics", "PatchNoise", "RGBDFrame",
-    "azure_nfov_unbinned", "edge_crossings", "invalid_fraction_by_bin", "patch_noise", "quantisation",
+    "CAMERAS_FORMAT", "INTRINSICS_FORMAT", "Camera", "EdgeCriteria", "EdgeStats", "Intrinsics", "PatchNoise",
+    "RGBDFrame", "azure_nfov_unbinned", "edge_crossings", "invalid_fraction_by_bin", "patch_noise", "quantisation",
     "read_cameras", "read_frame", "read_intrinsics", "write_cameras", "write_frame", "write_intrinsics",
 ]  # fmt: skip

@@ -129,55 +129,65 @@ class EdgeStats:
         return self.band_flying / self.band_pixels if self.band_pixels else float("nan")
 
 
-def edge_crossings(
-    depth_mm: np.ndarray,
-    jump_m: float = 0.05,
-    max_gap_px: int = 10,
-    run_step_m: float = 0.02,
-    min_run_px: int = 3,
-    flying_margin_m: float = 0.02,
-    min_near_m: float = 0.5,
-    band_px: int = 2,
-) -> EdgeStats:
+@dataclasses.dataclass(frozen=True)
+class EdgeCriteria:
+    """What :func:`edge_crossings` counts as a depth edge (see the module docstring).
+
+    Attributes:
+        jump_m: the two runs' extrapolations to the gap's middle must differ by more than this, metres.
+        max_gap_px: the most pixels between the two runs.
+        run_step_m: a run breaks where neighbours differ by more than this, metres.
+        min_run_px: shorter runs are not surfaces (they are gap pixels: flying or noise).
+        flying_margin_m: a gap pixel is flying if it lies between the surfaces, this far from both, metres.
+        min_near_m: crossings whose near surface is nearer are left out (the stats split them off), metres.
+        band_px: band half-width, pixels.
+    """
+
+    jump_m: float = 0.05
+    max_gap_px: int = 10
+    run_step_m: float = 0.02
+    min_run_px: int = 3
+    flying_margin_m: float = 0.02
+    min_near_m: float = 0.5
+    band_px: int = 2
+
+
+def edge_crossings(depth_mm: np.ndarray, criteria: EdgeCriteria = EdgeCriteria()) -> EdgeStats:
     """Find depth-edge crossings along every row and column (see the module docstring).
 
     Args:
         depth_mm: (H, W) uint16 depth, mm, 0 = none.
-        jump_m: the two runs' extrapolations to the gap's middle must differ by more than this.
-        max_gap_px: the most pixels between the two runs.
-        run_step_m: a run breaks where neighbours differ by more than this.
-        min_run_px: shorter runs are not surfaces (they are gap pixels: flying or noise).
-        flying_margin_m: a gap pixel is flying if it lies between the surfaces, this far from both.
-        min_near_m: crossings whose near surface is nearer are left out (the stats split them off).
-        band_px: band half-width, pixels.
+        criteria: what counts as an edge (default: the stats' own, as measured on the real sensor).
     """
+    c = criteria
     z = depth_mm.astype(np.float64) * 1e-3
     gaps: list[int] = []
     flying: list[int] = []
     offsets: list[int] = []
     band = np.zeros(3, dtype=np.int64)  # pixels, invalid, flying
     for line in (*z, *z.T):
-        runs = _runs(line, run_step_m, min_run_px)
+        runs = _runs(line, c.run_step_m, c.min_run_px)
         for (s0, e0), (s1, e1) in zip(runs, runs[1:]):
-            if s1 - e0 - 1 > max_gap_px:
+            if s1 - e0 - 1 > c.max_gap_px:
                 continue
             mid = np.array([(e0 + s1) / 2.0])
             a_mid = _extrapolate(line, s0, e0, mid, from_end=True)[0]
             b_mid = _extrapolate(line, s1, e1, mid, from_end=False)[0]
-            if abs(a_mid - b_mid) <= jump_m or min(a_mid, b_mid) < min_near_m:
+            if abs(a_mid - b_mid) <= c.jump_m or min(a_mid, b_mid) < c.min_near_m:
                 continue
             pos = np.arange(e0 + 1, s1)
             za = _extrapolate(line, s0, e0, pos, from_end=True)
             zb = _extrapolate(line, s1, e1, pos, from_end=False)
             g = line[pos]
-            fly = pos[(g > 0) & (g > np.minimum(za, zb) + flying_margin_m) & (g < np.maximum(za, zb) - flying_margin_m)]
+            between = (g > np.minimum(za, zb) + c.flying_margin_m) & (g < np.maximum(za, zb) - c.flying_margin_m)
+            fly = pos[(g > 0) & between]
             near_left = a_mid < b_mid
             gaps.append(len(pos))
             flying.append(len(fly))
             offsets.extend((fly - e0) if near_left else (s1 - fly))
             # The band: band_px pixels at the near run's end and band_px beyond it.
-            lo = e0 - band_px + 1 if near_left else s1 - band_px
-            window = np.arange(lo, lo + 2 * band_px)
+            lo = e0 - c.band_px + 1 if near_left else s1 - c.band_px
+            window = np.arange(lo, lo + 2 * c.band_px)
             band += [len(window), int(np.sum(line[window] == 0)), int(np.isin(window, fly).sum())]
     return EdgeStats(len(gaps), np.array(gaps, dtype=int), np.array(flying, dtype=int),
                      np.array(offsets, dtype=int), int(band[0]), int(band[1]), int(band[2]))  # fmt: skip

@@ -42,7 +42,17 @@ LANDMARK_ON_SCAN = 0.015
 
 @dataclasses.dataclass(frozen=True)
 class SynthConfig:
-    """What to make: goats, frames per pose category, cameras, and which parts to write."""
+    """What to make: goats, frames per pose category, cameras, and which parts to write.
+
+    Attributes:
+        goats: the number of does in the herd.
+        seed: seed of the herd, the rigs, the poses and the sensor noise (the same seed writes the same dataset).
+        frames: frames per goat and pose category.
+        views: cameras of the corridor rig (:func:`goatlab.capture.sim.corridor_cameras`).
+        categories: the pose categories (:data:`goatlab.synth.sequences.CATEGORIES`).
+        fuse: write each frame's fused ``scan.ply`` and its landmarks.
+        test_fraction: share of goats held out as the test split (out of shape).
+    """
 
     goats: int = 3
     seed: int = 0
@@ -50,7 +60,7 @@ class SynthConfig:
     views: int = 8
     categories: tuple[str, ...] = CATEGORIES
     fuse: bool = True
-    test_fraction: float = 0.34  # share of goats held out (test, out of shape)
+    test_fraction: float = 0.34
 
 
 def _json(path: Path, data: object) -> None:

@@ -12,7 +12,6 @@ Run:  .venv/bin/python benchmarks/bench_calibrate.py [--goats 2] [--board-poses 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -34,7 +33,7 @@ from goatlab.synth.dataset import SynthConfig
 from goatlab.synth.recordings import RecordingConfig, write_synth_recordings
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine_line  # noqa: E402
+from common import machine_line, run_with_options  # noqa: E402
 
 
 def _scans(dataset: Path, session: Path, alignment: np.ndarray) -> list[dict]:
@@ -147,9 +146,4 @@ def main(goats: int, board_poses: int, seed: int) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--goats", type=int, default=2)
-    ap.add_argument("--board-poses", type=int, default=48)
-    ap.add_argument("--seed", type=int, default=5)
-    a = ap.parse_args()
-    main(a.goats, a.board_poses, a.seed)
+    run_with_options(main, __doc__, goats=2, board_poses=48, seed=5)

@@ -8,7 +8,6 @@ Azure Kinect's (shared/spec/sensor_stats.md), measured the same way. Run:
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from goatlab.capture.sim.validation import (
 from goatlab.model import GoatModel
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine_line, median_time  # noqa: E402
+from common import machine_line, median_time, run_with_options  # noqa: E402
 
 
 def main(repeats: int = 3, seed: int = 0) -> None:
@@ -91,8 +90,4 @@ def main(repeats: int = 3, seed: int = 0) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
-    a = ap.parse_args()
-    main(a.repeats, a.seed)
+    run_with_options(main, __doc__, repeats=3, seed=0)

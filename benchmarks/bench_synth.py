@@ -6,7 +6,6 @@ Run:  .venv/bin/python benchmarks/bench_synth.py [--goats 2] [--frames 1]
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -20,7 +19,7 @@ from goatlab.model import DEFAULT_MODEL_PATH, load_model
 from goatlab.synth.dataset import SynthConfig, write_dataset
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine_line  # noqa: E402
+from common import machine_line, run_with_options  # noqa: E402
 
 
 def main(goats: int = 2, frames: int = 1, seed: int = 1) -> None:
@@ -44,9 +43,4 @@ def main(goats: int = 2, frames: int = 1, seed: int = 1) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--goats", type=int, default=2)
-    ap.add_argument("--frames", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=1)
-    a = ap.parse_args()
-    main(a.goats, a.frames, a.seed)
+    run_with_options(main, __doc__, goats=2, frames=1, seed=1)

@@ -138,7 +138,7 @@ class Intrinsics:
 
     def unproject(self, depth_m: np.ndarray, pixels: np.ndarray | None = None) -> np.ndarray:
         """Back-project a depth image to camera-frame points: the point of a pixel is its depth times its
-        ray (:meth:`pixel_rays`). Every back-projection in goatlab is this one.
+        ray (:meth:`pixel_rays`). The one back-projection of fitting, segmentation, calibration and fusion.
 
         Args:
             depth_m: (H, W) float, depth along the optical axis (z), metres; 0, negative or non-finite = none.

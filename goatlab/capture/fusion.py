@@ -346,7 +346,8 @@ def _back_project(
     camera_to_world: np.ndarray,
     depth_max: float,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """World points (N, 3) metres of the readings within ``depth_max``, and their (N, 3) uint8 colours (or ``None``)."""
+    """World points (N, 3), metres, of the readings within ``depth_max`` metres, and their (N, 3) uint8
+    colours (or ``None``)."""
     z = depth.astype(np.float64) / DEPTH_SCALE
     reading = (z > 0) & (z <= depth_max)
     world = intrinsics.unproject(z, reading) @ camera_to_world[:3, :3].T + camera_to_world[:3, 3]

@@ -8,7 +8,6 @@ Azure Kinect's (shared/spec/sensor_stats.md), measured the same way. Run:
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -16,17 +15,17 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from goatlab.capture import (
-    FENCE_ID, GOAT_ID, Raycaster, Scene, corridor_cameras, corridor_scene, edge_crossings, fov_mask, goat_mask,
-    patch_noise, simulate_depth,
+from goatlab.capture import edge_crossings, patch_noise
+from goatlab.capture.sim import (
+    FENCE_ID, GOAT_ID, Raycaster, Scene, corridor_cameras, corridor_scene, fov_mask, goat_mask, simulate_depth,
 )  # fmt: skip
-from goatlab.capture.validation import (
+from goatlab.capture.sim.validation import (
     AZURE_EDGES, AZURE_LAG1, AZURE_NOISE, box_and_wall_scene, plane_noise, plane_scene,
 )  # fmt: skip
 from goatlab.model import GoatModel
 
 sys.path.insert(0, str(Path(__file__).parent))
-from common import machine_line, median_time  # noqa: E402
+from common import machine_line, median_time, run_with_options  # noqa: E402
 
 
 def main(repeats: int = 3, seed: int = 0) -> None:
@@ -91,8 +90,4 @@ def main(repeats: int = 3, seed: int = 0) -> None:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
-    a = ap.parse_args()
-    main(a.repeats, a.seed)
+    run_with_options(main, __doc__, repeats=3, seed=0)

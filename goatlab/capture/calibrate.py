@@ -42,6 +42,7 @@ from scipy.sparse import lil_matrix
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from goatlab import tolerances as tol
 from goatlab.capture.background import median_depth
 from goatlab.capture.cameras import Camera, Intrinsics
 from goatlab.capture.charuco import BoardDetection, BoardSpec, board_pose, detect_board
@@ -273,8 +274,8 @@ def _bundle_adjust(
         f_scale=1.0,
         x_scale="jac",
         method="trf",
-        ftol=1e-6,
-        xtol=1e-8,
+        ftol=tol.LSQ_FTOL,
+        xtol=tol.LSQ_XTOL,
         max_nfev=100,
     )
     v = fit.x.reshape(-1, 6)

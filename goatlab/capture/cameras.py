@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from goatlab import tolerances as tol
 from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format, read_json, read_json_format
@@ -37,8 +38,6 @@ from goatlab.io.jsonfile import check_format, read_json, read_json_format
 INTRINSICS_FORMAT = "goatlab.intrinsics/1"
 CAMERAS_FORMAT = "goatlab.cameras/1"
 
-# A camera_to_world rotation block may deviate this much from orthonormal (R^T R - I, max abs).
-_ROTATION_TOLERANCE = 1e-6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,11 +223,11 @@ class Camera:
         """
         eye_, target_, up_ = (np.asarray(a, dtype=np.float64).reshape(3) for a in (eye, target, up))
         forward = target_ - eye_
-        if np.linalg.norm(forward) < 1e-9:
+        if np.linalg.norm(forward) < tol.DEGENERATE:
             raise GoatlabInputError(f"camera {name!r}: eye and target coincide")
         z = forward / np.linalg.norm(forward)
         right = np.cross(z, up_)
-        if np.linalg.norm(right) <= 1e-9 * np.linalg.norm(up_):
+        if np.linalg.norm(right) <= tol.DEGENERATE * np.linalg.norm(up_):
             raise GoatlabInputError(f"camera {name!r}: up {up_.tolist()} is parallel to the viewing direction")
         x = right / np.linalg.norm(right)
         y = np.cross(z, x)
@@ -294,7 +293,7 @@ def _check_rigid(matrix: Any, what: str) -> np.ndarray:
     if not np.array_equal(m[3], [0.0, 0.0, 0.0, 1.0]):
         raise GoatlabInputError(f"{what}: camera_to_world's last row must be [0, 0, 0, 1], got {m[3].tolist()}")
     rot = m[:3, :3]
-    if np.abs(rot.T @ rot - np.eye(3)).max() > _ROTATION_TOLERANCE or np.linalg.det(rot) < 0:
+    if np.abs(rot.T @ rot - np.eye(3)).max() > tol.UNIT or np.linalg.det(rot) < 0:
         raise GoatlabInputError(f"{what}: camera_to_world's 3x3 block is not a rotation")
     return m
 

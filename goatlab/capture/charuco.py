@@ -17,6 +17,7 @@ import functools
 import cv2
 import numpy as np
 
+from goatlab import tolerances as tol
 from goatlab.capture.cameras import Intrinsics
 
 MIN_CORNERS = 6  # fewer detected corners give no reliable pose
@@ -100,7 +101,7 @@ def to_8bit(image: np.ndarray) -> np.ndarray:
     if valid.size == 0:
         return np.zeros(image.shape, np.uint8)
     lo, hi = np.percentile(valid, [1.0, 99.5])
-    scaled = (image.astype(np.float32) - lo) * (255.0 / max(hi - lo, 1e-6))
+    scaled = (image.astype(np.float32) - lo) * (255.0 / max(hi - lo, tol.UNIT))
     return np.clip(scaled, 0, 255).astype(np.uint8)
 
 

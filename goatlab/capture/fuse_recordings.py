@@ -39,6 +39,7 @@ import numpy as np
 from scipy import ndimage
 from tqdm import tqdm
 
+from goatlab import tolerances as tol
 from goatlab.capture.background import foreground, median_depth
 from goatlab.capture.calibrate import camera_names
 from goatlab.capture.cameras import Camera, write_cameras
@@ -182,7 +183,7 @@ def fuse_recordings(
                 [a.width, a.height, a.fx, a.fy, a.cx, a.cy],
                 [b.width, b.height, b.fx, b.fy, b.cx, b.cy],
                 rtol=0,
-                atol=1e-6,
+                atol=tol.UNIT,
             ):
                 raise GoatlabInputError(
                     f"{p}: its intrinsics differ from camera {n!r} of {rig_path} "

@@ -29,6 +29,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 
 _BELOW_M = 0.05  # a point this far behind a plane lies "below" it
@@ -82,7 +83,7 @@ class GroundPlane:
         """
         up = self.normal
         forward = np.array([0.0, 0.0, 1.0]) - up[2] * up
-        if np.linalg.norm(forward) < 1e-6:
+        if np.linalg.norm(forward) < tol.UNIT:
             forward = np.array([0.0, -1.0, 0.0]) - up[1] * up
         x = forward / np.linalg.norm(forward)
         y = np.cross(up, x)
@@ -160,7 +161,7 @@ def fit_ground_plane(
 
 
 def _ransac_planes(
-    sample: np.ndarray, rng: np.random.Generator, tol: float, min_fraction: float, max_planes: int, iterations: int
+    sample: np.ndarray, rng: np.random.Generator, within_m: float, min_fraction: float, max_planes: int, iterations: int
 ) -> Iterator[tuple[_Plane, float]]:
     """Sequential RANSAC on ``sample`` (M, 3): up to ``max_planes`` planes, each holding ``min_fraction``
     of it, largest first; yields each with the fraction of the sample not yet on any plane."""
@@ -172,18 +173,18 @@ def _ransac_planes(
         picks = remaining[rng.integers(0, len(remaining), size=(iterations, 3))]
         normals = np.cross(picks[:, 1] - picks[:, 0], picks[:, 2] - picks[:, 0])
         norms = np.linalg.norm(normals, axis=1)
-        ok = norms > 1e-12
+        ok = norms > tol.ZERO
         normals = normals[ok] / norms[ok, None]
         offsets = -np.einsum("ij,ij->i", normals, picks[ok, 0])
-        counts = (np.abs(remaining @ normals.T + offsets) < tol).sum(axis=0)
+        counts = (np.abs(remaining @ normals.T + offsets) < within_m).sum(axis=0)
         if len(counts) == 0 or counts.max() < min_inliers:
             return
         k = int(counts.argmax())
-        on_plane = np.abs(remaining @ normals[k] + offsets[k]) < tol
+        on_plane = np.abs(remaining @ normals[k] + offsets[k]) < within_m
         normal, offset = _least_squares_plane(remaining[on_plane])
         heights = sample @ normal + offset
         remaining = remaining[~on_plane]
-        support, below = float(np.mean(np.abs(heights) < tol)), float(np.mean(heights < -_BELOW_M))
+        support, below = float(np.mean(np.abs(heights) < within_m)), float(np.mean(heights < -_BELOW_M))
         yield _Plane(normal, offset, support, below), len(remaining) / len(sample)
 
 
@@ -198,9 +199,9 @@ def _least_squares_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return normal, offset
 
 
-def _refine(pts: np.ndarray, normal: np.ndarray, offset: float, tol: float) -> GroundPlane:
-    """Least squares on all points within ``tol`` of the plane, then within 3 rms of the new fit."""
-    on_plane = np.abs(pts @ normal + offset) < tol
+def _refine(pts: np.ndarray, normal: np.ndarray, offset: float, within_m: float) -> GroundPlane:
+    """Least squares on all points within ``within_m`` of the plane, then within 3 rms of the new fit."""
+    on_plane = np.abs(pts @ normal + offset) < within_m
     normal, offset = _least_squares_plane(pts[on_plane])
     distance = np.abs(pts @ normal + offset)
     rms = float(np.sqrt(np.mean(distance[on_plane] ** 2)))

@@ -38,6 +38,7 @@ import av
 import cv2
 import numpy as np
 
+from goatlab import tolerances as tol
 from goatlab.capture.cameras import Intrinsics
 from goatlab.capture.frames import RGBDFrame
 from goatlab.closing import Closing
@@ -223,7 +224,7 @@ def _color_canvas(lens: LensCalibration) -> tuple[Intrinsics, tuple[np.ndarray, 
                            np.stack([np.full(64, w - 1.0), np.linspace(0, h - 1, 64)], 1),
                            np.stack([np.linspace(w - 1, 0, 64), np.full(64, h - 1.0)], 1),
                            np.stack([np.full(64, 0.0), np.linspace(h - 1, 0, 64)], 1)])  # fmt: skip
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, tol.UNDISTORT_EPS)
     rays = cv2.undistortPoints(edge[:, None, :], k, lens.distortion, criteria=criteria).reshape(-1, 2)
     fx, fy = lens.intrinsics.fx, lens.intrinsics.fy
     lo, hi = rays.min(axis=0), rays.max(axis=0)

@@ -27,6 +27,7 @@ import torch
 from scipy.spatial import cKDTree
 from torch import Tensor
 
+from goatlab import tolerances as tol
 from goatlab.eval.frame_metrics import OCCLUDED_M
 from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss
 from goatlab.fit.observation import Observation
@@ -133,7 +134,7 @@ class FrameTerms:
             ids = rim[nearest]
             # The rim vertices' outward direction in the image: their normals' projection.
             ahead = self.project(torch.as_tensor(v[ids] + 0.01 * n[ids], dtype=dtype)).numpy() - uv[ids]
-            ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
+            ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), tol.DEGENERATE)
             self.contour_pairs = ContourPairs(ids, torch.as_tensor(c[pick], dtype=dtype),
                                               torch.as_tensor(self.obs.contour_depth[pick], dtype=dtype),
                                               torch.as_tensor(ahead, dtype=dtype))  # fmt: skip
@@ -166,7 +167,7 @@ class FrameTerms:
             lm = out.landmarks[0][self.kp_model]
             r_m = (self.project(lm) - self.kp_uv).norm(dim=1) * lm[:, 2] / self.f.mean()
             robust = (self.kp_conf * geman_mcclure(r_m**2, 2 * stage.sigma)).sum()
-            terms["keypoints"] = robust / self.kp_conf.sum().clamp_min(1e-6) / UNIT**2
+            terms["keypoints"] = robust / self.kp_conf.sum().clamp_min(tol.UNIT) / UNIT**2
         if w("ground"):
             h = v @ self.n_up + float(self.obs.ground.offset)
             soles = torch.stack([h[ids].min() for ids in self.soles])  # each hoof's lowest point

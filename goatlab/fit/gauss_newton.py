@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from goatlab import tolerances as tol
 from goatlab.fit.frame_terms import GROUND_SIGMA, SUPPORT_M, FrameTerms
 from goatlab.fit.losses import TANGENTIAL, Pairs
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog
@@ -263,11 +264,11 @@ def contacts(out: SubsetOutput, terms: FrameTerms) -> Contacts:
     joints = out.joints[0].detach().double().numpy()
     pa, pb = joints[col.bone_a[cap]], joints[col.bone_b[cap]]
     ab = pb - pa
-    t = np.clip(((v - pa) * ab).sum(1) / np.maximum((ab**2).sum(1), 1e-12), 0, 1)
+    t = np.clip(((v - pa) * ab).sum(1) / np.maximum((ab**2).sum(1), tol.ZERO), 0, 1)
     off = v - (pa + t[:, None] * ab)
     d = np.linalg.norm(off, axis=1)
     on = np.flatnonzero(col.radius[cap] > d)
-    return Contacts(vid[on], off[on] / np.maximum(d[on], 1e-12)[:, None], t[on], col.bone_a[cap[on]],
+    return Contacts(vid[on], off[on] / np.maximum(d[on], tol.ZERO)[:, None], t[on], col.bone_a[cap[on]],
                     col.bone_b[cap[on]], per[on])  # fmt: skip
 
 
@@ -396,13 +397,13 @@ def gauss_newton_steps(
         keep = np.flatnonzero(~fixed)
         h, g = hess[np.ix_(keep, keep)], grad[keep]
         diag = np.diag(h).copy()
-        floor = 1e-9 * max(float(diag.max()), 1e-12)
+        floor = tol.DEGENERATE * max(float(diag.max()), tol.ZERO)
         for _ in range(RETRIES + 1):
             step = np.zeros_like(grad)
             step[keep] = np.linalg.solve(h + np.diag(damping * diag + floor), -g)
             turn = step[3:].reshape(-1, 3)  # each joint's turn, and the move, shortened to the caps
-            turn *= np.minimum(1.0, MAX_TURN_RAD / np.maximum(np.linalg.norm(turn, axis=1), 1e-12))[:, None]
-            step[:3] *= min(1.0, MAX_MOVE_M / max(float(np.linalg.norm(step[:3])), 1e-12))
+            turn *= np.minimum(1.0, MAX_TURN_RAD / np.maximum(np.linalg.norm(turn, axis=1), tol.ZERO))[:, None]
+            step[:3] *= min(1.0, MAX_MOVE_M / max(float(np.linalg.norm(step[:3])), tol.ZERO))
             trial = apply_step(params, step, transforms, parents)
             with torch.no_grad():
                 _, trial_terms, trial_loss = evaluate(trial, False)
@@ -415,7 +416,7 @@ def gauss_newton_steps(
         for name in ("orient", "pose", "transl"):
             getattr(params, name).copy_(getattr(trial, name))
         loss, terms = trial_loss, trial_terms
-        damping = max(damping * DAMPING_DOWN, 1e-9)
+        damping = max(damping * DAMPING_DOWN, tol.DEGENERATE)
         if callback is not None:
             callback(stage.name, it, params)
         if value - float(trial_loss) < stage.tol * value or float(trial_loss) < SETTLED_LOSS:

@@ -15,6 +15,7 @@ import dataclasses
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from goatlab import tolerances as tol
 from goatlab.capture.ground import GroundPlane
 
 # Single-frame MAE (mm) per placement: benchmarks/bench_placement.py (3 does x standing, walking, cold
@@ -73,9 +74,9 @@ def camera_pose(ground: GroundPlane, posed_vertices: np.ndarray, orient: np.ndar
     rise = float(ground.offset) - below  # how far the camera is above the centre
     head = Rotation.from_rotvec(orient).apply([1.0, 0.0, 0.0])
     head = head - (head @ up) * up
-    head /= max(np.linalg.norm(head), 1e-9)
+    head /= max(np.linalg.norm(head), tol.DEGENERATE)
     # Side-on, the line of sight is square to the body; seen from ahead of the goat it points back along it.
-    azimuth = float(np.degrees(np.arcsin(np.clip(-(sight / max(flat, 1e-9)) @ head, -1.0, 1.0))))
+    azimuth = float(np.degrees(np.arcsin(np.clip(-(sight / max(flat, tol.DEGENERATE)) @ head, -1.0, 1.0))))
     return CameraPose(float(ground.offset), float(np.degrees(np.arctan2(rise, flat))), flat, azimuth)
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from goatlab import tolerances as tol
 from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.segment import SourceFault
 from goatlab.fit.fit_dir import FitSource
@@ -68,7 +69,7 @@ def aggregate_measurements(fits: Sequence[RGBDFit]) -> Aggregate:
         x = np.array([getattr(f.measurements, key) for f in good])
         med = float(np.median(x))
         mad = MAD_TO_STD * float(np.median(np.abs(x - med)))
-        keep = np.abs(x - med) <= max(3 * mad, 1e-9) if mad > 0 else np.ones(len(x), bool)
+        keep = np.abs(x - med) <= max(3 * mad, tol.DEGENERATE) if mad > 0 else np.ones(len(x), bool)
         outliers[key] = int((~keep).sum())
         values[key] = float(np.median(x[keep]))
         own = np.array([f.std.get(key, np.nan) for f in good])[keep]

@@ -12,6 +12,7 @@ import torch
 from scipy.spatial.transform import Rotation
 from torch import Tensor
 
+from goatlab import tolerances as tol
 from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.result import RGBDFit
@@ -95,7 +96,7 @@ def initial_params(model: GoatModel, obs: Observation, heading_deg: float, axis:
     rot = np.stack([x, y, up], axis=1)  # model -> camera
     v = model.data.v_template.astype(float)
     toward = flat.mean(axis=0) - (flat.mean(axis=0) @ up) * up  # horizontal, camera -> goat
-    target = flat.mean(axis=0) + 0.11 * toward / max(np.linalg.norm(toward), 1e-9)
+    target = flat.mean(axis=0) + 0.11 * toward / max(np.linalg.norm(toward), tol.DEGENERATE)
     anchor = np.array([0.5 * (v[:, 0].min() + v[:, 0].max()), 0.0, v[:, 2].min()])
     return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0))
 

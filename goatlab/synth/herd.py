@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 
+from goatlab import tolerances as tol
 from goatlab.eval.metrics import self_intersecting_faces
 from goatlab.model.model_file import ModelData
 from goatlab.model.skeleton import JOINT_INDEX, PART_NAMES
@@ -152,7 +153,7 @@ def _add_detail(v: np.ndarray, d: IndividualDetail, model: ModelData) -> np.ndar
     # Coat and skin relief: white noise smoothed over the surface (a few centimetres of correlation).
     rng = np.random.default_rng(d.seed)
     coat = _smooth_along_surface(rng.standard_normal(len(v)), model.f, 12)
-    disp += d.coat * coat / max(float(coat.std()), 1e-9)
+    disp += d.coat * coat / max(float(coat.std()), tol.DEGENERATE)
     thin = model.weights[:, [JOINT_INDEX[j] for j in ("ear_l", "ear_r", "teat_l", "teat_r")]].sum(1)
     v += ((1.0 - thin) * disp)[:, None] * normals  # ears and teats are too thin to take relief
     # A differently shaped udder: scaled and tilted about the udder joint, blended by the udder's

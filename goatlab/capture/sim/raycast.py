@@ -19,6 +19,7 @@ import trimesh
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
+from goatlab import tolerances as tol
 from goatlab.capture.cameras import Camera, Intrinsics
 from goatlab.capture.sim.scene import NO_OBJECT, Scene
 
@@ -121,7 +122,7 @@ class Raycaster:
         n = face_n.copy()
         smooth = np.flatnonzero(self._face_smooth[tri])
         smooth_n = np.einsum("mk,mkc->mc", bary[smooth], self._vertex_normals[corners[smooth]])
-        n[smooth] = smooth_n / np.maximum(np.linalg.norm(smooth_n, axis=1, keepdims=True), 1e-12)
+        n[smooth] = smooth_n / np.maximum(np.linalg.norm(smooth_n, axis=1, keepdims=True), tol.ZERO)
         # Face the camera; the face normal decides the side (an interpolated normal may tip over at silhouettes).
         n *= -np.sign(_dot(face_n, unit_d))[:, None]
         cos_inc = np.clip(-_dot(n, unit_d), 0.0, 1.0)

@@ -1,6 +1,8 @@
 """The house rules of the code, read from the source with ``ast`` (nothing is imported or run):
 
 - no import circle between the library's modules (every import counts, also one inside a function);
+- the layers keep their direction: the real capture pipeline never imports the simulator or the synthetic
+  data, the metrics never import the fitting, the model imports nothing of the packages built on it;
 - no module of ``goatlab/`` or ``ui/`` over 700 lines and no class over 300, except where the README says why;
 - every package of the tree is one that ``pyproject.toml`` installs.
 """
@@ -104,6 +106,22 @@ def test_the_circle_finder_finds_a_circle() -> None:
 def test_no_import_circle_in_the_library() -> None:
     found = circles(import_graph(module_names(REPO / "goatlab", "goatlab")))
     assert not found, "import circles: " + "; ".join(" <-> ".join(c) for c in found)
+
+
+# A package and the packages it must never import (at any depth, also inside a function).
+FORBIDDEN = {
+    "goatlab.capture": ("goatlab.capture.sim", "goatlab.synth"),
+    "goatlab.eval": ("goatlab.fit",),
+    "goatlab.model": ("goatlab.template", "goatlab.fit", "goatlab.capture", "goatlab.measure", "goatlab.synth"),
+}
+
+
+def test_layers_import_downward_only() -> None:
+    graph = import_graph(module_names(REPO / "goatlab", "goatlab"))
+    wrong = [f"{m} imports {dep}" for package, banned in FORBIDDEN.items() for m, deps in graph.items()
+             if (m == package or m.startswith(package + ".")) and not m.startswith(banned)
+             for dep in deps if dep.startswith(banned)]  # fmt: skip
+    assert not wrong, "; ".join(wrong)
 
 
 def sizes() -> Iterator[tuple[str, int, int]]:

@@ -119,7 +119,7 @@ def main() -> None:
                     last_miss = before
                     if before - t0 > 120:
                         raise TimeoutError(f"the marker of {name} was not drawn in 120 s")
-                wait_for(lambda: view._highlighted == session.current, 30, "the panel")
+                wait_for(lambda: view.highlighted == session.current, 30, "the panel")
                 frame_s.append(_frame_drawn(page, clicked_ms))
                 messages.append(len(sent.log))
                 sizes.append(sum(size for *_, size in sent.log))

@@ -1,0 +1,91 @@
+"""What the live app plays: the source named on the command line, opened again at each restart, and
+the player (play, pause, step, restart, stop) the fitting thread waits on."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from goatlab.capture.sources import SYNTHETIC, FrameSource, NamedFrame, camera_device, open_source
+from goatlab.model import ModelData
+from goatlab.samples import sample_data_dir
+
+# The 12-frame sample walk (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none.
+SAMPLE_SEQUENCE: Path | None = None if sample_data_dir() is None else sample_data_dir() / "sequence"
+
+
+def source_opener(source: str | None, model: ModelData, frames: int, seed: int) -> Callable[[], FrameSource]:
+    """A function opening the source named on the command line (again at each restart), through
+    :func:`goatlab.capture.sources.open_source`.
+
+    Args:
+        source: what :func:`open_source` opens (a path, ``kinect``, ``kinect:DEVICE``, ``synthetic``).
+            None: the sample walk :data:`SAMPLE_SEQUENCE` of a clone, else ``synthetic``.
+        model: the model of the synthetic doe.
+        frames, seed: the synthetic walk's.
+
+    Raises:
+        GoatlabInputError: a source that :func:`open_source` refuses (a path or a Kinect name is
+            checked here, so that the command ends with one line instead of starting the server).
+    """
+    if source is None:
+        has_sample = SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir()
+        source = str(SAMPLE_SEQUENCE) if has_sample else SYNTHETIC
+    if source == SYNTHETIC:  # rendered once, replayed at each restart
+        walk = open_source(SYNTHETIC, model, frames, seed)
+        return lambda: walk
+    if camera_device(source) is None:
+        open_source(source).close()
+    return lambda: open_source(source, model, frames, seed)
+
+
+def each_frame(frames: Iterator[NamedFrame], let_through: Callable[[], bool]) -> Iterator[NamedFrame]:
+    """Every frame in turn, each once ``let_through()`` says so (False, or the source's end, ends it)."""
+    while let_through():
+        named = next(frames, None)
+        if named is None:
+            return
+        yield named
+
+
+class Player:
+    """Play, pause, step, restart and stop, for the fitting thread to wait on."""
+
+    def __init__(self, playing: bool) -> None:
+        self.playing = playing
+        self._steps = 0
+        self.restart_asked = self.stop_asked = False
+        self._cond = threading.Condition()
+
+    def set(self, *, playing: bool | None = None, step: bool = False, restart: bool = False,
+            stop: bool = False) -> None:  # fmt: skip
+        """Play or pause; ask for one more frame (pausing after it), a restart or the end."""
+        with self._cond:
+            if playing is not None:
+                self.playing = playing
+            if step:
+                self.playing, self._steps = False, self._steps + 1
+            self.restart_asked |= restart
+            self.stop_asked |= stop
+            self._cond.notify_all()
+
+    def next_frame(self) -> bool:
+        """Wait until a frame may be fitted (True) or a restart or stop is asked (False)."""
+        with self._cond:
+            self._cond.wait_for(lambda: self.playing or self._steps or self.restart_asked or self.stop_asked)
+            if self.restart_asked or self.stop_asked:
+                return False
+            self._steps = max(self._steps - 1, 0)
+            return True
+
+    def wait_restart(self) -> bool:
+        """At the source's end: wait for a restart (True) or a stop (False)."""
+        with self._cond:
+            self._cond.wait_for(lambda: self.restart_asked or self.stop_asked)
+            return not self.stop_asked
+
+    def begin(self) -> None:
+        """A (re)start has begun: clear the request (and steps asked for before it)."""
+        with self._cond:
+            self.restart_asked, self._steps = False, 0

@@ -1,14 +1,20 @@
-"""Screenshots of the browser apps for the docs: ``docs/img/ui_annotate*.png`` and ``docs/img/ui_rig.png``.
+"""Screenshots of the browser apps for the docs: ``docs/img/ui_*.png``.
 
 Runs each app on 127.0.0.1 on sample data copied to a temporary folder (nothing in the repository is
 changed but the pictures) and photographs it in headless chromium (``tests/browser.py``):
-the annotate app as it opens, half way through a scan (its first landmarks taken from the sample's
-ground truth, one marked unsure) with the model's proposals for the others, its landmark table, its
-View tab with the hotkeys, another annotator's set in grey, a second tab asking who is annotating;
-the rig app with the right elbow selected, bent, and its weights as a heat map (the gizmo's arrows
-move it, its rings bend it).
 
-    .venv/bin/python scripts/screenshots.py [--out docs/img]
+- annotate: as it opens, half way through a scan (its first landmarks taken from the sample's ground
+  truth, one marked unsure) with the model's proposals for the others, its landmark table, its View
+  tab with the hotkeys, another annotator's set in grey, a second tab asking who is annotating;
+- rig: the right elbow selected, bent, and its weights as a heat map (the gizmo's arrows move it,
+  its rings bend it);
+- live: its default source, the sample walk of ``sample_data/sequence``, paused once four frames
+  have fitted well: the point cloud, the fitted goat, the six measurements in 3D and the panel with
+  the running medians;
+- studio: the sample dataset (without its RGBD views), its first scan registered with the full
+  stages and accepted, the fit's error heat map and its colour bar.
+
+    .venv/bin/python scripts/screenshots.py [--out docs/img] [annotate rig live studio]
 """
 
 from __future__ import annotations
@@ -18,24 +24,31 @@ import dataclasses
 import shutil
 import sys
 import tempfile
+from collections.abc import Callable
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from goatlab.annotate.dataset import landmarks_path_for
 from goatlab.annotate.session import write_resume
+from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, write_landmarks
-from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, load_model
+from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, GoatModel, load_model
 from goatlab.ui.annotate import VIEWS, AnnotateApp
-from goatlab.ui.common import start_server
+from goatlab.ui.live import LiveApp, source_opener
 from goatlab.ui.rig import RigApp
+from goatlab.ui.studio import StudioApp
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))  # the browser driver of the tests (not part of the package)
-from browser import Browser, free_port, wait_for
+from browser import Browser, Served, wait_for  # noqa: E402
 
-FRAME = REPO / "sample_data" / "synth" / "goat_000" / "standing_00"
+SAMPLE = REPO / "sample_data" / "synth"
+FRAME = SAMPLE / "goat_000" / "standing_00"
 ANNOTATED = 20  # landmarks already placed in the annotate picture
+GOOD_FRAMES = 4  # fitted well before the live picture is taken
 
 
 def annotate_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
@@ -53,11 +66,10 @@ def annotate_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
     rng = np.random.default_rng(0)
     other = [dataclasses.replace(lm, position=lm.position + rng.normal(0, 0.006, 3)) for lm in kept if lm.position is not None]
     write_landmarks(landmarks_path_for(frame / "scan.ply", "ben"), LandmarkSet(other, "m", "scan.ply", annotator="ben"))
-    server = start_server(port=free_port())
     paths = []
-    try:
-        app = AnnotateApp(server, work / "synth", "anna", None, DEFAULT_MODEL_PATH)
-        page, client = browser.open(server)
+    with closing(Served(browser)) as served:
+        app = AnnotateApp(served.server, work / "synth", "anna", None, DEFAULT_MODEL_PATH)
+        page, client = served.open()
         view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view")
         wait_for(lambda: view.session, 60, "the scan to open")
         wait_for(lambda: view.aimed, 60, "the framing")
@@ -80,15 +92,54 @@ def annotate_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
         paths.append(_shot(page, out / "ui_annotate_review.png"))
         # A second tab, after ben has worked on the dataset too: it asks who is annotating.
         write_resume(work / "synth", "ben", frame / "scan.ply")
-        second, _ = browser.open(server)
+        second, _ = served.open()
         second.get_by_role("dialog").get_by_role("button", name="ben").wait_for()
         browser.settle(second, 2.0)
         paths.append(_shot(second, out / "ui_annotate_who.png"))
-        second.close()
-        page.close()
-    finally:
-        server.stop()
     return paths
+
+
+def rig_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
+    """The rig app with the right elbow selected and bent, its weights as a heat map."""
+    with closing(Served(browser)) as served:
+        app = RigApp(served.server, load_model(DEFAULT_MODEL_PATH), DEFAULT_MODEL_PATH, selected="elbow_r")
+        page, _ = served.open()
+        pose = np.zeros_like(app.pose)
+        pose[app.selected, 1] = np.radians(45)
+        app.set_pose(pose)
+        browser.settle(page, 6.0)
+        return [_shot(page, out / "ui_rig.png")]
+
+
+def live_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
+    """The live view paused once four frames of its default source, the sample walk, have fitted well."""
+    goat = GoatModel.load(DEFAULT_MODEL_PATH)
+    with closing(Served(browser)) as served:
+        # Every frame fitted in turn: at the sensor's 30 frames a second the 12-frame walk would be over
+        # before a second fit, and the picture wants a few good fits in its table.
+        app = LiveApp(served.server, source_opener(None, goat.data, 12, 0), FrameFitter(goat), drop_frames=False)
+        served.defer(app.close)
+        page, _ = served.open()
+        wait_for(lambda: len(app.fits) >= GOOD_FRAMES, 600, f"{GOOD_FRAMES} good fits", every=1.0)
+        app.set_playing(False)
+        wait_for(lambda: "fitted" in app.gui.messages.content, 120, "the frame in progress", every=0.5)
+        browser.settle(page, 5.0)
+        return [_shot(page, out / "ui_live.png")]
+
+
+def studio_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
+    """The studio with the sample dataset's first scan registered with the full stages and accepted."""
+    data = work / "synth"
+    shutil.copytree(SAMPLE, data, ignore=shutil.ignore_patterns("views"))
+    with closing(Served(browser)) as served:
+        app = StudioApp(served.server, data, DEFAULT_MODEL_PATH, work / "fits")
+        page, _ = served.open()
+        app.register().join()
+        if app.fitted is None:
+            raise RuntimeError(f"the registration failed: {app.gui.messages.content}")
+        app.accept()
+        browser.settle(page, 6.0)
+        return [_shot(page, out / "ui_studio.png")]
 
 
 def _shot(page, path: Path) -> Path:
@@ -96,32 +147,34 @@ def _shot(page, path: Path) -> Path:
     return path
 
 
-def rig_picture(browser: Browser, out: Path) -> Path:
-    server = start_server(port=free_port())
-    try:
-        app = RigApp(server, load_model(DEFAULT_MODEL_PATH), DEFAULT_MODEL_PATH, selected="elbow_r")
-        page, _ = browser.open(server)
-        pose = np.zeros_like(app.pose)
-        pose[app.selected, 1] = np.radians(45)
-        app.set_pose(pose)
-        browser.settle(page, 6.0)
-        page.screenshot(path=str(out))
-        page.close()
-    finally:
-        server.stop()
-    return out
+# app -> (what photographs it, the browser's viewport: width, height)
+PICTURES: dict[str, tuple[Callable[[Browser, Path, Path], list[Path]], tuple[int, int]]] = {
+    "annotate": (annotate_pictures, (1440, 860)),
+    "rig": (rig_pictures, (1440, 860)),
+    "live": (live_pictures, (1440, 1000)),
+    "studio": (studio_pictures, (1440, 1000)),
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(REPO / "docs" / "img"), help="folder for the PNGs")
+    ap.add_argument("apps", nargs="*", metavar="APP", help=f"the apps to photograph: {', '.join(PICTURES)} (default: all)")
     args = ap.parse_args()
+    unknown = [name for name in args.apps if name not in PICTURES]
+    if unknown:
+        ap.error(f"unknown app {unknown[0]!r} (apps: {', '.join(PICTURES)})")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with Browser(width=1440, height=860) as browser, tempfile.TemporaryDirectory() as work:
-        for path in annotate_pictures(browser, Path(work), out):
-            print(path)
-        print(rig_picture(browser, out / "ui_rig.png"))
+    torch.set_num_threads(1)  # as the apps do
+    with Browser() as browser, tempfile.TemporaryDirectory() as work:
+        for name in args.apps or PICTURES:
+            photograph, (width, height) = PICTURES[name]
+            browser.viewport = {"width": width, "height": height}
+            folder = Path(work) / name
+            folder.mkdir()
+            for path in photograph(browser, folder, out):
+                print(path)
 
 
 if __name__ == "__main__":

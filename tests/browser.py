@@ -4,6 +4,7 @@ farm laptop running goatlab does not."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import socket
 import time
@@ -110,6 +111,36 @@ class Browser:
         """Click the 3D view at (u, v), fractions of its width and height from the top left."""
         box = page.locator("canvas").first.bounding_box()
         page.mouse.click(box["x"] + u * box["width"], box["y"] + v * box["height"])
+
+
+class Served:
+    """One test's viser server on a free port of 127.0.0.1, the pages it opened in ``browser`` (none
+    without one), and what else to undo at its end: :meth:`close` (the fixtures' teardown, or the
+    test itself when it checks what happens after) undoes them last first: the pages closed (a page
+    left open would go on drawing in software, slowing what follows), then the server stopped."""
+
+    def __init__(self, browser: Browser | None = None) -> None:
+        from goatlab.ui.common import start_server
+
+        self.browser = browser
+        self._undo = contextlib.ExitStack()
+        self.server = start_server(port=free_port())
+        self._undo.callback(self.server.stop)
+
+    def open(self, timeout: float = 30.0, init_script: str | None = None) -> tuple[Any, viser.ClientHandle]:
+        """A new page on the server (:meth:`Browser.open`), closed at the end."""
+        assert self.browser is not None, "a server without a browser opens no page"
+        page, client = self.browser.open(self.server, timeout, init_script)
+        self._undo.callback(page.close)
+        return page, client
+
+    def defer(self, undo: Callable[[], Any]) -> None:
+        """Call ``undo()`` at the end, before what was deferred earlier (an app's thread to stop, ...)."""
+        self._undo.callback(undo)
+
+    def close(self) -> None:
+        """Undo everything now (again: nothing more)."""
+        self._undo.close()
 
 
 def wait_for(probe: Callable[[], Any], timeout: float, what: str, every: float = 0.05) -> Any:

@@ -1,11 +1,15 @@
-"""Shared fixtures: the shipped model (loaded once) and paths to third-party data."""
+"""Shared fixtures: the shipped model (loaded once), paths to third-party data, and the viser apps'
+servers and headless browser (``tests/browser.py``)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import closing
 from pathlib import Path
 
 import pytest
 import torch
+from browser import Browser, Served, chromium_missing
 
 from goatlab.model import DEFAULT_MODEL_PATH, ModelData, load_model
 
@@ -25,3 +29,30 @@ def pytest_configure(config: pytest.Config) -> None:
 def model_data() -> ModelData:
     """The shipped goat model."""
     return load_model(DEFAULT_MODEL_PATH)
+
+
+@pytest.fixture(scope="module")
+def browser(request: pytest.FixtureRequest) -> Iterator[Browser]:
+    """Headless chromium for a test module, its viewport the module's ``BROWSER_SIZE`` (width,
+    height; default 900 x 640, small: WebGL draws in software). Skips, saying why, without one."""
+    missing = chromium_missing()
+    if missing is not None:
+        pytest.skip(f"no headless browser: {missing}")
+    width, height = getattr(request.module, "BROWSER_SIZE", (900, 640))
+    with Browser(width=width, height=height) as b:
+        yield b
+
+
+@pytest.fixture
+def served() -> Iterator[Served]:
+    """A viser server on a free port for one test (no browser), stopped at its end."""
+    with closing(Served()) as s:
+        yield s
+
+
+@pytest.fixture
+def gui(browser: Browser) -> Iterator[Served]:
+    """A viser server on a free port for one test, with the module's browser to open pages on it
+    (:meth:`Served.open`); the pages closed and the server stopped at its end."""
+    with closing(Served(browser)) as s:
+        yield s

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser import Browser, CameraView, chromium_missing, free_port, wait_for
+from browser import CameraView, chromium_missing, free_port, wait_for
 
 from goatlab.annotate.picking import ray_mesh_hit
 from goatlab.cli import main as cli_main
@@ -43,12 +43,6 @@ def test_servers_stay_on_this_machine_unless_told(capsys) -> None:
     assert "warning: serving on 0.0.0.0" in capsys.readouterr().err
 
 
-@pytest.fixture(scope="module")
-def browser():
-    with Browser(width=900, height=640) as b:  # small: WebGL draws in software
-        yield b
-
-
 def _saved(path: Path) -> dict[str, str]:
     """Landmark name -> status in the file; empty while it is absent (atomic_write keeps the replaced
     version by renaming it first, so for an instant during a save there is no file)."""
@@ -70,85 +64,72 @@ def _drawn(pixels: np.ndarray) -> bool:
 
 
 @needs_browser
-def test_annotate_places_the_clicked_point(browser, tmp_path) -> None:
+def test_annotate_places_the_clicked_point(browser, gui, tmp_path) -> None:
     from goatlab.ui.annotate import AnnotateApp
 
     frame = tmp_path / "synth" / "goat_000" / "standing_00"
     frame.mkdir(parents=True)
     shutil.copy(SAMPLE_SCAN, frame / "scan.ply")  # without its ground-truth landmarks
-    server = start_server(port=free_port())
-    page = None
-    try:
-        app = AnnotateApp(server, tmp_path / "synth", "tester", None, DEFAULT_MODEL_PATH, tmp_path / "cache")
-        page, client = browser.open(server)
-        view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
-        session = wait_for(lambda: view.session, 30, "the scan to open (by itself: the first unfinished)")
-        wait_for(lambda: view.aimed, 60, "the scan to be framed")
-        wait_for(lambda: _drawn(browser.canvas_pixels(page)), 40, "the scan to be drawn", every=0.5)
-        page.get_by_role("button", name="Unsure").click()  # nothing placed yet: refused, visibly
-        page.get_by_text("only a placed landmark can be unsure").first.wait_for(timeout=20_000)
-        # A click where the camera sees the withers (the sample's truth) lands where that pixel's ray meets the scan.
-        camera = CameraView(client)
-        withers = read_landmarks(SAMPLE_SCAN.parent / "scan.landmarks.json").in_units("m")["withers"].position
-        u, v = camera.pixels(withers)[0]
-        expected = ray_mesh_hit(session.scan.mesh, camera.eye, camera.ray(u, v))
-        assert expected is not None
-        page.mouse.click(u, v)  # the canvas fills the page
-        landmarks = frame / "scan.landmarks.json"
-        wait_for(lambda: _saved(landmarks), 20, "the landmarks file")
-        saved = read_landmarks(landmarks)
-        assert saved.scan == "scan.ply" and saved.names == ("nose",)
-        assert np.linalg.norm(saved["nose"].position - expected) < 0.01
-        page.get_by_role("button", name="Occluded").click()
-        wait_for(lambda: _saved(landmarks).get("eye_l") == "occluded", 20, "eye_l to be marked occluded")
-        wait_for(lambda: session.current == "eye_r", 20, "the next landmark")  # the file is saved first
-        page.get_by_role("button", name="Undo").click()
-        wait_for(lambda: _saved(landmarks) == {"nose": "placed"}, 20, "the undo")
-        assert (frame / "scan.landmarks.lock").exists()
-    finally:
-        if page is not None:
-            page.close()  # a page left open would go on drawing in software, slowing what follows
-        server.stop()
+    app = AnnotateApp(gui.server, tmp_path / "synth", "tester", None, DEFAULT_MODEL_PATH, tmp_path / "cache")
+    page, client = gui.open()
+    view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
+    session = wait_for(lambda: view.session, 30, "the scan to open (by itself: the first unfinished)")
+    wait_for(lambda: view.aimed, 60, "the scan to be framed")
+    wait_for(lambda: _drawn(browser.canvas_pixels(page)), 40, "the scan to be drawn", every=0.5)
+    page.get_by_role("button", name="Unsure").click()  # nothing placed yet: refused, visibly
+    page.get_by_text("only a placed landmark can be unsure").first.wait_for(timeout=20_000)
+    # A click where the camera sees the withers (the sample's truth) lands where that pixel's ray meets the scan.
+    camera = CameraView(client)
+    withers = read_landmarks(SAMPLE_SCAN.parent / "scan.landmarks.json").in_units("m")["withers"].position
+    u, v = camera.pixels(withers)[0]
+    expected = ray_mesh_hit(session.scan.mesh, camera.eye, camera.ray(u, v))
+    assert expected is not None
+    page.mouse.click(u, v)  # the canvas fills the page
+    landmarks = frame / "scan.landmarks.json"
+    wait_for(lambda: _saved(landmarks), 20, "the landmarks file")
+    saved = read_landmarks(landmarks)
+    assert saved.scan == "scan.ply" and saved.names == ("nose",)
+    assert np.linalg.norm(saved["nose"].position - expected) < 0.01
+    page.get_by_role("button", name="Occluded").click()
+    wait_for(lambda: _saved(landmarks).get("eye_l") == "occluded", 20, "eye_l to be marked occluded")
+    wait_for(lambda: session.current == "eye_r", 20, "the next landmark")  # the file is saved first
+    page.get_by_role("button", name="Undo").click()
+    wait_for(lambda: _saved(landmarks) == {"nose": "placed"}, 20, "the undo")
+    assert (frame / "scan.landmarks.lock").exists()
+    gui.close()  # the page closed, the server stopped
     wait_for(lambda: not (frame / "scan.landmarks.lock").exists(), 10, "the lock to be released")
 
 
 @needs_browser
-def test_rig_deforms_around_a_moved_joint_and_saves_a_new_version(browser, tmp_path) -> None:
+def test_rig_deforms_around_a_moved_joint_and_saves_a_new_version(browser, gui, tmp_path) -> None:
     from goatlab.ui.rig import RigApp
 
     model_path = tmp_path / "goat_model.npz"
     shutil.copy(DEFAULT_MODEL_PATH, model_path)
-    server = start_server(port=free_port())
-    page = None
-    try:
-        app = RigApp(server, load_model(model_path), model_path, selected="elbow_r")
-        page, _ = browser.open(server)
-        wait_for(lambda: _drawn(browser.canvas_pixels(page)), 40, "the goat to be drawn", every=0.5)
-        browser.dismiss_notifications(page)
-        joint = app.selected
-        pose = np.zeros_like(app.pose)
-        pose[joint, 1] = np.radians(50)
-        rest_pixels = browser.canvas_pixels(page).astype(int)
-        app.set_pose(pose)
-        assert app.gui.pose[1].value == 50  # the sliders show the selected joint's pose
-        [bent_pixels] = wait_for(lambda: _changed(browser.canvas_pixels(page), rest_pixels), 60,
-                                 "the bent goat to be drawn", every=0.5)  # fmt: skip
-        bent = app.vertices.copy()
-        app.move_joint(joint, app.posed_joints[joint] + [0.0, 0.0, 0.03])  # what the gizmo does at release
-        assert np.abs(app.vertices - bent).max() > 0.01  # the forearm swings about the new pivot
-        wait_for(lambda: _changed(browser.canvas_pixels(page), bent_pixels), 60, "the moved goat to be drawn",
-                 every=0.5)  # fmt: skip
-        page.get_by_role("button", name="Save model").click()  # rebinds first
-        path = tmp_path / "goat_model.v2.npz"
-        wait_for(lambda: path.exists() and app.gui.messages.content.startswith("Saved"), 30, "the saved model")
-        saved = load_model(path)
-        original = load_model(model_path)
-        assert not np.array_equal(saved.weights, original.weights)
-        assert np.array_equal(original.J_regressor, load_model(DEFAULT_MODEL_PATH).J_regressor)
-    finally:
-        if page is not None:
-            page.close()
-        server.stop()
+    app = RigApp(gui.server, load_model(model_path), model_path, selected="elbow_r")
+    page, _ = gui.open()
+    wait_for(lambda: _drawn(browser.canvas_pixels(page)), 40, "the goat to be drawn", every=0.5)
+    browser.dismiss_notifications(page)
+    joint = app.selected
+    pose = np.zeros_like(app.pose)
+    pose[joint, 1] = np.radians(50)
+    rest_pixels = browser.canvas_pixels(page).astype(int)
+    app.set_pose(pose)
+    assert app.gui.pose[1].value == 50  # the sliders show the selected joint's pose
+    [bent_pixels] = wait_for(lambda: _changed(browser.canvas_pixels(page), rest_pixels), 60,
+                             "the bent goat to be drawn", every=0.5)  # fmt: skip
+    bent = app.vertices.copy()
+    app.move_joint(joint, app.posed_joints[joint] + [0.0, 0.0, 0.03])  # what the gizmo does at release
+    assert np.abs(app.vertices - bent).max() > 0.01  # the forearm swings about the new pivot
+    wait_for(lambda: _changed(browser.canvas_pixels(page), bent_pixels), 60, "the moved goat to be drawn",
+             every=0.5)  # fmt: skip
+    page.get_by_role("button", name="Save model").click()  # rebinds first
+    path = tmp_path / "goat_model.v2.npz"
+    wait_for(lambda: path.exists() and app.gui.messages.content.startswith("Saved"), 30, "the saved model")
+    saved = load_model(path)
+    original = load_model(model_path)
+    assert not np.array_equal(saved.weights, original.weights)
+    assert np.array_equal(original.J_regressor, load_model(DEFAULT_MODEL_PATH).J_regressor)
 
 
 def test_a_taken_or_impossible_port_is_refused_not_moved() -> None:
@@ -169,32 +150,28 @@ def test_a_taken_or_impossible_port_is_refused_not_moved() -> None:
     assert r.returncode == 2 and "cameras.json" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
-def test_rig_bends_a_joint_with_the_rings_mirrors_it_and_undoes(model_data) -> None:
+def test_rig_bends_a_joint_with_the_rings_mirrors_it_and_undoes(model_data, served) -> None:
     from scipy.spatial.transform import Rotation
 
     from goatlab.ui.rig import RigApp
 
-    server = start_server(port=free_port())
-    try:
-        app = RigApp(server, model_data, DEFAULT_MODEL_PATH, selected="elbow_r")
-        j, k = app.names.index("elbow_r"), app.names.index("elbow_l")
-        parent = app.transforms[model_data.parents[j]][:3, :3]
-        turn = Rotation.from_rotvec([0.0, 0.6, 0.0])  # the rings turn the joint's frame 0.6 rad about the goat's Y
-        target = turn * Rotation.from_matrix(parent)
-        x, y, z, w = target.as_quat()
-        app.rotate_joint(j, np.array([w, x, y, z]))
-        np.testing.assert_allclose(app.transforms[j][:3, :3], target.as_matrix(), atol=1e-6)  # the joint's frame
-        assert app.gui.pose[1].value == pytest.approx(np.degrees(app.pose[j, 1]), abs=1)
-        bent = app.vertices.copy()
-        assert app.mirror() == "elbow_l"
-        np.testing.assert_allclose(app.pose[k], app.pose[j] * [-1, 1, -1])
-        # the left forearm now bends as the right one, mirrored across the midline
-        right, left = model_data.weights[:, j] > 0.5, model_data.weights[:, k] > 0.5
-        assert np.abs(app.vertices[left] - bent[left]).max() > 0.01 and np.allclose(app.vertices[right], bent[right], atol=1e-3)
-        assert app.undo() and np.allclose(app.vertices, bent)
-        assert app.undo() and not app.pose.any() and not app.undo()  # back to the rest pose, then nothing left
-        with pytest.raises(GoatlabInputError, match="on the midline"):
-            app.select(app.names.index("withers"))
-            app.mirror()
-    finally:
-        server.stop()
+    app = RigApp(served.server, model_data, DEFAULT_MODEL_PATH, selected="elbow_r")
+    j, k = app.names.index("elbow_r"), app.names.index("elbow_l")
+    parent = app.transforms[model_data.parents[j]][:3, :3]
+    turn = Rotation.from_rotvec([0.0, 0.6, 0.0])  # the rings turn the joint's frame 0.6 rad about the goat's Y
+    target = turn * Rotation.from_matrix(parent)
+    x, y, z, w = target.as_quat()
+    app.rotate_joint(j, np.array([w, x, y, z]))
+    np.testing.assert_allclose(app.transforms[j][:3, :3], target.as_matrix(), atol=1e-6)  # the joint's frame
+    assert app.gui.pose[1].value == pytest.approx(np.degrees(app.pose[j, 1]), abs=1)
+    bent = app.vertices.copy()
+    assert app.mirror() == "elbow_l"
+    np.testing.assert_allclose(app.pose[k], app.pose[j] * [-1, 1, -1])
+    # the left forearm now bends as the right one, mirrored across the midline
+    right, left = model_data.weights[:, j] > 0.5, model_data.weights[:, k] > 0.5
+    assert np.abs(app.vertices[left] - bent[left]).max() > 0.01 and np.allclose(app.vertices[right], bent[right], atol=1e-3)
+    assert app.undo() and np.allclose(app.vertices, bent)
+    assert app.undo() and not app.pose.any() and not app.undo()  # back to the rest pose, then nothing left
+    with pytest.raises(GoatlabInputError, match="on the midline"):
+        app.select(app.names.index("withers"))
+        app.mirror()

@@ -12,24 +12,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser import Browser, CameraView, SentLog, chromium_missing, free_port, wait_for
+from browser import CameraView, SentLog, chromium_missing, wait_for
 
 from goatlab.annotate.picking import pick_visible, ray_mesh_hit
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import read_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES
-from goatlab.ui.common import start_server
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_data" / "synth" / "goat_000"
-WIDTH, HEIGHT = 1280, 800
+WIDTH, HEIGHT = BROWSER_SIZE = 1280, 800  # the size a farm laptop shows (the browser fixture's)
 pytestmark = pytest.mark.skipif(chromium_missing() is not None, reason=f"no headless browser: {chromium_missing()}")
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with Browser(width=WIDTH, height=HEIGHT) as b:  # the size a farm laptop shows
-        yield b
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +65,17 @@ def _saved(path: Path) -> dict:
         return {}
 
 
+def _open_app(gui, data: Path, pictures: Path, what: str = "a scan to open", **options):
+    """The annotate app on ``data`` with a tab open on it: (app, page, the tab's view, its session)
+    once the scan has opened by itself."""
+    from goatlab.ui.annotate import AnnotateApp
+
+    app = AnnotateApp(gui.server, data, "tester", None, DEFAULT_MODEL_PATH, pictures, **options)
+    page, client = gui.open()
+    view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
+    return app, page, view, wait_for(lambda: view.session, 60, what)
+
+
 def _framed(view, client) -> CameraView:
     """The camera once the app has framed the scan and the browser has reported it back."""
     wait_for(lambda: view.aimed, 60, "the scan to be framed")
@@ -103,69 +107,60 @@ def _hole_pixel(session, camera: CameraView, region: np.ndarray) -> tuple[float,
 
 
 def test_opens_the_first_unfinished_scan_framed_and_a_hole_click_at_a_leg_saves_nothing_wrong(
-    browser, pictures, tmp_path
+    browser, gui, pictures, tmp_path
 ) -> None:
-    from goatlab.ui.annotate import PANEL_PX, AnnotateApp
+    from goatlab.ui.annotate import PANEL_PX
 
     data = _dataset(tmp_path / "synth", done=("standing_00",))
-    server = start_server(port=free_port())
-    page = None
-    try:
-        app = AnnotateApp(server, data, "tester", None, DEFAULT_MODEL_PATH, pictures)
-        page, client = browser.open(server)
-        view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
-        session = wait_for(lambda: view.session, 60, "a scan to open, with no click")
-        walking = data / "goat_000" / "walking_00"
-        assert session.scan.path == walking / "scan.ply"  # the first frame is done: the second opens
-        wait_for(lambda: "Dataset: 1/2 scans done, 32 landmarks left" in view.gui.progress.content, 30, "the progress")
-        camera = _framed(view, client)
-        # The whole goat in view, left of the panel; its nose (the first landmark) in sight.
-        px = camera.pixels(session.scan.vertices)
-        inside = (px[:, 0] >= 0) & (px[:, 0] <= WIDTH - PANEL_PX) & (px[:, 1] >= 0) & (px[:, 1] <= HEIGHT)
-        assert inside.mean() > 0.99
-        truth = _truth("walking_00")
-        nose = camera.pixels(truth["nose"])[0]
-        assert 0 < nose[0] < WIDTH - PANEL_PX and 0 < nose[1] < HEIGHT
-        # A hole at a leg: from the elbows down to the hooves (the fore legs, else the hind legs).
-        hole = None
-        for leg in (("elbow", "carpus", "fore_hoof"), ("stifle", "hock", "hind_hoof")):
-            legs = camera.pixels(np.stack([truth[f"{n}_{side}"] for n in leg for side in "lr"]))
-            hole = hole or _hole_pixel(session, camera, np.stack([legs.min(0) - 10, legs.max(0) + 10]))
-        assert hole is not None, "no hole at the legs in this view of the sample scan"
-        u, v, seen, behind = hole
-        sent = SentLog(client)
-        browser.dismiss_notifications(page)
-        page.mouse.click(u, v)  # the canvas fills the page
-        landmarks = walking / "scan.landmarks.json"
-        saved = wait_for(lambda: _saved(landmarks).get("nose"), 30, "the click to be saved")
-        # On the surface seen round the hole (to within the snap rings: the browser's ray is the click's
-        # to a pixel), at its depth, and not on the surface behind it.
-        d = camera.ray(u, v)
-        assert np.linalg.norm(saved.position - seen) < 0.02 and abs((saved.position - seen) @ d) < 0.01
-        assert (behind - saved.position) @ d > 0.02 and saved.source == "clicked"
-        assert session.scan.closest_points(saved.position[None])[1][0] < 1e-3
-        wait_for(lambda: "snapped" in view.gui.messages.content, 30, "the snap to be reported")
-        # What the click sent: the one new marker and its name, a few panel rows and texts; not the scan.
-        wait_for(lambda: any(m[:2] == ("IcosphereMessage", "/landmarks/nose") for m in sent.log), 20,
-                 "the marker to be sent")  # fmt: skip
-        assert not any(name.startswith("/scan") for _, name, _ in sent.log)
-        assert len(sent.log) < 30 and sum(size for *_, size in sent.log) < 200_000, sent.log  # the picture is the most
-        # The marker drawn where clicked (benchmarks/bench_annotate.py measures how soon).
-        box = {"x": u - 12, "y": v - 12, "width": 24, "height": 24}
+    app, page, view, session = _open_app(gui, data, pictures, "a scan to open, with no click")
+    client = view.client
+    walking = data / "goat_000" / "walking_00"
+    assert session.scan.path == walking / "scan.ply"  # the first frame is done: the second opens
+    wait_for(lambda: "Dataset: 1/2 scans done, 32 landmarks left" in view.gui.progress.content, 30, "the progress")
+    camera = _framed(view, client)
+    # The whole goat in view, left of the panel; its nose (the first landmark) in sight.
+    px = camera.pixels(session.scan.vertices)
+    inside = (px[:, 0] >= 0) & (px[:, 0] <= WIDTH - PANEL_PX) & (px[:, 1] >= 0) & (px[:, 1] <= HEIGHT)
+    assert inside.mean() > 0.99
+    truth = _truth("walking_00")
+    nose = camera.pixels(truth["nose"])[0]
+    assert 0 < nose[0] < WIDTH - PANEL_PX and 0 < nose[1] < HEIGHT
+    # A hole at a leg: from the elbows down to the hooves (the fore legs, else the hind legs).
+    hole = None
+    for leg in (("elbow", "carpus", "fore_hoof"), ("stifle", "hock", "hind_hoof")):
+        legs = camera.pixels(np.stack([truth[f"{n}_{side}"] for n in leg for side in "lr"]))
+        hole = hole or _hole_pixel(session, camera, np.stack([legs.min(0) - 10, legs.max(0) + 10]))
+    assert hole is not None, "no hole at the legs in this view of the sample scan"
+    u, v, seen, behind = hole
+    sent = SentLog(client)
+    browser.dismiss_notifications(page)
+    page.mouse.click(u, v)  # the canvas fills the page
+    landmarks = walking / "scan.landmarks.json"
+    saved = wait_for(lambda: _saved(landmarks).get("nose"), 30, "the click to be saved")
+    # On the surface seen round the hole (to within the snap rings: the browser's ray is the click's
+    # to a pixel), at its depth, and not on the surface behind it.
+    d = camera.ray(u, v)
+    assert np.linalg.norm(saved.position - seen) < 0.02 and abs((saved.position - seen) @ d) < 0.01
+    assert (behind - saved.position) @ d > 0.02 and saved.source == "clicked"
+    assert session.scan.closest_points(saved.position[None])[1][0] < 1e-3
+    wait_for(lambda: "snapped" in view.gui.messages.content, 30, "the snap to be reported")
+    # What the click sent: the one new marker and its name, a few panel rows and texts; not the scan.
+    wait_for(lambda: any(m[:2] == ("IcosphereMessage", "/landmarks/nose") for m in sent.log), 20,
+             "the marker to be sent")  # fmt: skip
+    assert not any(name.startswith("/scan") for _, name, _ in sent.log)
+    assert len(sent.log) < 30 and sum(size for *_, size in sent.log) < 200_000, sent.log  # the picture is the most
+    # The marker drawn where clicked (benchmarks/bench_annotate.py measures how soon).
+    box = {"x": u - 12, "y": v - 12, "width": 24, "height": 24}
 
-        def marker_drawn() -> bool:
-            from io import BytesIO
+    def marker_drawn() -> bool:
+        from io import BytesIO
 
-            from PIL import Image
+        from PIL import Image
 
-            pixels = np.asarray(Image.open(BytesIO(page.screenshot(clip=box))).convert("RGB")).astype(int)
-            return bool((np.abs(pixels - [30, 150, 60]).sum(axis=2) < 90).any())
+        pixels = np.asarray(Image.open(BytesIO(page.screenshot(clip=box))).convert("RGB")).astype(int)
+        return bool((np.abs(pixels - [30, 150, 60]).sum(axis=2) < 90).any())
 
-        wait_for(marker_drawn, 60, "the marker to be drawn", every=0.1)
-    finally:
-        if page is not None:
-            page.close()
-        server.stop()
+    wait_for(marker_drawn, 60, "the marker to be drawn", every=0.1)
 
 
 def _truth_proposer(scan, landmarks) -> dict[str, np.ndarray]:
@@ -173,172 +168,142 @@ def _truth_proposer(scan, landmarks) -> dict[str, np.ndarray]:
     return _truth(scan.path.parent.name)
 
 
-def test_a_full_landmark_pass_with_hotkeys_only(browser, pictures, tmp_path) -> None:
+def test_a_full_landmark_pass_with_hotkeys_only(gui, pictures, tmp_path) -> None:
+    data = _dataset(tmp_path / "synth", mesh="gt/mesh.ply")
+    app, page, view, session = _open_app(gui, data, pictures, proposer=_truth_proposer)
+    standing = session.scan.path
+    truth = _truth("standing_00")
+    # The browser has the app's key commands once it shows the scan's first prompt (sent after them).
+    page.get_by_text("Click it on the scan").first.wait_for(timeout=120_000)
+    page.mouse.move(200, 300)  # over the 3D view (the keys go to the page)
+    page.keyboard.press("p")  # assisted proposals on
+    wait_for(lambda: len(session.proposals) == len(truth), 30, "the proposals")
+    page.keyboard.press("Shift+N")  # previous landmark: from the nose round to the last
+    wait_for(lambda: session.current == LANDMARK_NAMES[-1], 20, "the previous landmark")
+    page.keyboard.press("n")  # and back
+    wait_for(lambda: session.current == LANDMARK_NAMES[0], 20, "the next landmark")
+    for k in range(len(LANDMARK_NAMES)):
+        name = session.current
+        page.keyboard.press("Enter" if name in session.proposals else "o")  # accept, or occluded
+        wait_for(lambda: session.decided == k + 1 and session.current != name, 20, f"{name} to be decided")
+        if k == 3:  # a slip, undone and redone; then the one placed last marked unsure
+            page.keyboard.press("Control+z")
+            wait_for(lambda: session.decided == k, 20, "the undo")
+            page.keyboard.press("Control+y")
+            wait_for(lambda: session.decided == k + 1, 20, "the redo")
+            last = session.last_placed
+            page.keyboard.press("u")
+            wait_for(lambda: session.get(last).status == "unsure", 20, "unsure")
+    path = standing.with_name("scan.landmarks.json")
+
+    def all_saved() -> dict:  # the file is written in the server's time, after the session changes
+        saved = _saved(path)
+        placed = {n for n, lm in saved.items() if lm.position is not None}
+        done = placed == set(truth) and sum(lm.status == "unsure" for lm in saved.values()) == 1
+        return saved if len(saved) == 32 and done else {}
+
+    saved = wait_for(all_saved, 30, "the pass to be saved")
+    wait_for(lambda: session.current is None, 20, "the pass to end")  # the file is saved first
+    assert {n for n, lm in saved.items() if lm.position is not None} == set(truth)
+    assert all(lm.source == "proposed-accepted" for lm in saved.values() if lm.position is not None)
+    assert sum(lm.status == "unsure" for lm in saved.values()) == 1
+    # The panel follows the session in the server's own time: wait on it.
+    wait_for(lambda: "All 32 landmarks are done" in view.gui.current.content, 30, "the done message")
+    page.keyboard.press("PageDown")  # the next unfinished scan
+    wait_for(lambda: view.session is not session and view.session.scan.path.parent.name == "walking_00", 30,
+             "the next scan")  # fmt: skip
+    page.keyboard.press("l")  # names off
+    wait_for(lambda: not view.gui.names.value, 20, "the names to be hidden")
+
+
+def test_an_accidental_drag_never_moves_a_point_and_a_shift_drag_slides_it_on_the_surface(browser, gui, pictures, tmp_path) -> None:
+    data = _dataset(tmp_path / "synth", mesh="gt/mesh.ply")
+    app, page, view, session = _open_app(gui, data, pictures)
+    client = view.client
+    view.gui.marker_size.value = 25.0  # a marker big enough to grab at this distance
+    camera = _framed(view, client)
+    truth = _truth("standing_00")
+    u, v = camera.pixels(truth["withers"])[0]
+    page.mouse.click(u, v)
+    landmarks = session.landmarks_path
+    placed = wait_for(lambda: _saved(landmarks).get("nose"), 30, "the click to be saved").position
+    browser.dismiss_notifications(page)
+    wait_for(lambda: _drawn_at(page, u, v), 60, "the marker to be drawn", every=0.2)
+    steps = len(session._undo)
+    page.keyboard.down("Shift")  # a shift-drag slides the point along the surface
+    page.mouse.move(u, v)
+    page.mouse.down()
+    page.mouse.move(u + 12, v + 30, steps=8)
+    page.mouse.up()
+    page.keyboard.up("Shift")
+    [moved] = wait_for(lambda: [lm.position for lm in [_saved(landmarks).get("nose")]
+                                if lm is not None and not np.array_equal(lm.position, placed)], 30, "the shift-drag")  # fmt: skip
+    _, distance = session.scan.closest_points(np.asarray(moved)[None])
+    assert distance[0] < 1e-3 and len(session._undo) == steps + 1  # on the surface, one undoable step
+    assert np.linalg.norm(np.asarray(client.camera.position) - camera.eye) < 1e-6  # the camera stayed
+    u, v = camera.pixels(np.asarray(moved))[0]
+    wait_for(lambda: _drawn_at(page, u, v), 60, "the moved marker to be drawn", every=0.2)
+    page.mouse.move(u, v)  # a plain drag from the marker: the camera may turn, the point stays
+    page.mouse.down()
+    page.mouse.move(u + 80, v + 20, steps=8)
+    page.mouse.up()
+    page.keyboard.press("n")  # a later action, to wait on: the drag was handled before it
+    wait_for(lambda: session.current == "eye_r", 20, "the next landmark")
+    assert np.array_equal(_saved(landmarks)["nose"].position, moved) and len(session._undo) == steps + 1
+
+
+def test_two_annotators_on_one_scan_keep_both_sets(browser, gui, pictures, tmp_path) -> None:
     from goatlab.ui.annotate import AnnotateApp
 
     data = _dataset(tmp_path / "synth", mesh="gt/mesh.ply")
-    server = start_server(port=free_port())
-    page = None
-    try:
-        app = AnnotateApp(server, data, "tester", None, DEFAULT_MODEL_PATH, pictures,
-                          proposer=_truth_proposer)  # fmt: skip
-        page, client = browser.open(server)
-        view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
-        session = wait_for(lambda: view.session, 60, "a scan to open")
-        standing = session.scan.path
-        truth = _truth("standing_00")
-        # The browser has the app's key commands once it shows the scan's first prompt (sent after them).
-        page.get_by_text("Click it on the scan").first.wait_for(timeout=120_000)
-        page.mouse.move(200, 300)  # over the 3D view (the keys go to the page)
-        page.keyboard.press("p")  # assisted proposals on
-        wait_for(lambda: len(session.proposals) == len(truth), 30, "the proposals")
-        page.keyboard.press("Shift+N")  # previous landmark: from the nose round to the last
-        wait_for(lambda: session.current == LANDMARK_NAMES[-1], 20, "the previous landmark")
-        page.keyboard.press("n")  # and back
-        wait_for(lambda: session.current == LANDMARK_NAMES[0], 20, "the next landmark")
-        for k in range(len(LANDMARK_NAMES)):
-            name = session.current
-            page.keyboard.press("Enter" if name in session.proposals else "o")  # accept, or occluded
-            wait_for(lambda: session.decided == k + 1 and session.current != name, 20, f"{name} to be decided")
-            if k == 3:  # a slip, undone and redone; then the one placed last marked unsure
-                page.keyboard.press("Control+z")
-                wait_for(lambda: session.decided == k, 20, "the undo")
-                page.keyboard.press("Control+y")
-                wait_for(lambda: session.decided == k + 1, 20, "the redo")
-                last = session.last_placed
-                page.keyboard.press("u")
-                wait_for(lambda: session.get(last).status == "unsure", 20, "unsure")
-        path = standing.with_name("scan.landmarks.json")
-
-        def all_saved() -> dict:  # the file is written in the server's time, after the session changes
-            saved = _saved(path)
-            placed = {n for n, lm in saved.items() if lm.position is not None}
-            done = placed == set(truth) and sum(lm.status == "unsure" for lm in saved.values()) == 1
-            return saved if len(saved) == 32 and done else {}
-
-        saved = wait_for(all_saved, 30, "the pass to be saved")
-        wait_for(lambda: session.current is None, 20, "the pass to end")  # the file is saved first
-        assert {n for n, lm in saved.items() if lm.position is not None} == set(truth)
-        assert all(lm.source == "proposed-accepted" for lm in saved.values() if lm.position is not None)
-        assert sum(lm.status == "unsure" for lm in saved.values()) == 1
-        # The panel follows the session in the server's own time: wait on it.
-        wait_for(lambda: "All 32 landmarks are done" in view.gui.current.content, 30, "the done message")
-        page.keyboard.press("PageDown")  # the next unfinished scan
-        wait_for(lambda: view.session is not session and view.session.scan.path.parent.name == "walking_00", 30,
-                 "the next scan")  # fmt: skip
-        page.keyboard.press("l")  # names off
-        wait_for(lambda: not view.gui.names.value, 20, "the names to be hidden")
-    finally:
-        if page is not None:
-            page.close()
-        server.stop()
-
-
-def test_an_accidental_drag_never_moves_a_point_and_a_shift_drag_slides_it_on_the_surface(browser, pictures, tmp_path) -> None:
-    from goatlab.ui.annotate import AnnotateApp
-
-    data = _dataset(tmp_path / "synth", mesh="gt/mesh.ply")
-    server = start_server(port=free_port())
-    page = None
-    try:
-        app = AnnotateApp(server, data, "tester", None, DEFAULT_MODEL_PATH, pictures)
-        page, client = browser.open(server)
-        view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
-        session = wait_for(lambda: view.session, 60, "a scan to open")
-        view.gui.marker_size.value = 25.0  # a marker big enough to grab at this distance
-        camera = _framed(view, client)
-        truth = _truth("standing_00")
-        u, v = camera.pixels(truth["withers"])[0]
-        page.mouse.click(u, v)
-        landmarks = session.landmarks_path
-        placed = wait_for(lambda: _saved(landmarks).get("nose"), 30, "the click to be saved").position
-        browser.dismiss_notifications(page)
-        wait_for(lambda: _drawn_at(page, u, v), 60, "the marker to be drawn", every=0.2)
-        steps = len(session._undo)
-        page.keyboard.down("Shift")  # a shift-drag slides the point along the surface
-        page.mouse.move(u, v)
-        page.mouse.down()
-        page.mouse.move(u + 12, v + 30, steps=8)
-        page.mouse.up()
-        page.keyboard.up("Shift")
-        [moved] = wait_for(lambda: [lm.position for lm in [_saved(landmarks).get("nose")]
-                                    if lm is not None and not np.array_equal(lm.position, placed)], 30, "the shift-drag")  # fmt: skip
-        _, distance = session.scan.closest_points(np.asarray(moved)[None])
-        assert distance[0] < 1e-3 and len(session._undo) == steps + 1  # on the surface, one undoable step
-        assert np.linalg.norm(np.asarray(client.camera.position) - camera.eye) < 1e-6  # the camera stayed
-        u, v = camera.pixels(np.asarray(moved))[0]
-        wait_for(lambda: _drawn_at(page, u, v), 60, "the moved marker to be drawn", every=0.2)
-        page.mouse.move(u, v)  # a plain drag from the marker: the camera may turn, the point stays
-        page.mouse.down()
-        page.mouse.move(u + 80, v + 20, steps=8)
-        page.mouse.up()
-        page.keyboard.press("n")  # a later action, to wait on: the drag was handled before it
-        wait_for(lambda: session.current == "eye_r", 20, "the next landmark")
-        assert np.array_equal(_saved(landmarks)["nose"].position, moved) and len(session._undo) == steps + 1
-    finally:
-        if page is not None:
-            page.close()
-        server.stop()
-
-
-def test_two_annotators_on_one_scan_keep_both_sets(browser, pictures, tmp_path) -> None:
-    from goatlab.ui.annotate import AnnotateApp
-
-    data = _dataset(tmp_path / "synth", mesh="gt/mesh.ply")
-    server = start_server(port=free_port())
     pages = []
-    try:
-        app = AnnotateApp(server, data, "anna", None, DEFAULT_MODEL_PATH, pictures, own_sets=True)
+    app = AnnotateApp(gui.server, data, "anna", None, DEFAULT_MODEL_PATH, pictures, own_sets=True)
 
-        def tab():
-            page, client = browser.open(server)
-            pages.append(page)
-            return page, client, wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
+    def tab():
+        page, client = gui.open()
+        pages.append(page)
+        return page, client, wait_for(lambda: app.views.get(client.client_id), 20, "the app's view of the browser")
 
-        page, _, anna = tab()  # the server's annotator, alone: straight into the first unfinished scan
-        wait_for(lambda: anna.session, 60, "a scan to open")
-        assert anna._question is None
-        standing = anna.session.scan.path
-        # A second tab while anna annotates: it asks who is annotating, and a new name is typed.
-        page, _, ben = tab()
-        dialog = page.get_by_role("dialog")
-        dialog.get_by_text("anna is annotating in another tab").wait_for()
-        assert ben.session is None and dialog.get_by_role("button", name="anna").count() == 0  # she is busy
-        for name in ("anna", "ben"):  # her name, typed, is refused: two tabs never share one
-            dialog.locator("input").fill(name)
-            wait_for(lambda: ben._question.typed.value == name, 20, "the name typed to reach the app")
-            dialog.get_by_role("button", name="Start as this name").click()
-            if name == "anna":
-                dialog.get_by_text("anna is annotating in another tab: choose your own name").wait_for()
-        wait_for(lambda: ben.session, 60, "ben's scan to open")
-        assert ben.annotator == "ben" and ben.session.scan.path == standing  # his own set of the same scan
-        assert ben.session.landmarks_path != anna.session.landmarks_path
-        truth = _truth("standing_00")
-        for view, page, name in ((anna, pages[0], "withers"), (ben, pages[1], "sacrum")):
-            page.bring_to_front()  # the tab clicked in is the one in front, as for a person
-            browser.dismiss_notifications(page)  # nothing over the goat
-            u, v = _framed(view, view.client).pixels(truth[name])[0]
-            page.mouse.click(u, v)
-            try:
-                wait_for(lambda: _saved(view.session.landmarks_path).get("nose"), 30, "the click to be saved")
-            except TimeoutError as e:
-                raise TimeoutError(f"{e}; the panel says: {view.gui.messages.content!r}") from None
-        sets = {p.name: _saved(p)["nose"].position for p in (standing.parent / "scan.annotators").glob("*.landmarks.json")}
-        assert set(sets) == {"anna.landmarks.json", "ben.landmarks.json"}
-        assert np.linalg.norm(sets["anna.landmarks.json"] - sets["ben.landmarks.json"]) > 0.1  # each their own
-        anna._list_others()  # "Reload the other sets"
-        assert "ben" in anna.gui.others.options
-        anna.gui.others.value = "ben"
-        anna.show_other()
-        assert "In grey: the 1 points of ben" in anna.gui.messages.content
-        # Ben's tab closed and opened again: his name is offered, and he is back on his scan, undo history too.
-        pages.pop().close()
-        wait_for(lambda: ben.client.client_id not in app.views, 30, "ben's tab to be closed")
-        page, _, again = tab()
-        page.get_by_role("dialog").get_by_role("button", name="ben").click()
-        wait_for(lambda: again.session, 60, "ben's scan to open again")
-        assert again.annotator == "ben" and again.session.scan.path == standing and again.session.can_undo
-    finally:
-        for page in pages:
-            page.close()
-        server.stop()
+    page, _, anna = tab()  # the server's annotator, alone: straight into the first unfinished scan
+    wait_for(lambda: anna.session, 60, "a scan to open")
+    assert anna._question is None
+    standing = anna.session.scan.path
+    # A second tab while anna annotates: it asks who is annotating, and a new name is typed.
+    page, _, ben = tab()
+    dialog = page.get_by_role("dialog")
+    dialog.get_by_text("anna is annotating in another tab").wait_for()
+    assert ben.session is None and dialog.get_by_role("button", name="anna").count() == 0  # she is busy
+    for name in ("anna", "ben"):  # her name, typed, is refused: two tabs never share one
+        dialog.locator("input").fill(name)
+        wait_for(lambda: ben._question.typed.value == name, 20, "the name typed to reach the app")
+        dialog.get_by_role("button", name="Start as this name").click()
+        if name == "anna":
+            dialog.get_by_text("anna is annotating in another tab: choose your own name").wait_for()
+    wait_for(lambda: ben.session, 60, "ben's scan to open")
+    assert ben.annotator == "ben" and ben.session.scan.path == standing  # his own set of the same scan
+    assert ben.session.landmarks_path != anna.session.landmarks_path
+    truth = _truth("standing_00")
+    for view, page, name in ((anna, pages[0], "withers"), (ben, pages[1], "sacrum")):
+        page.bring_to_front()  # the tab clicked in is the one in front, as for a person
+        browser.dismiss_notifications(page)  # nothing over the goat
+        u, v = _framed(view, view.client).pixels(truth[name])[0]
+        page.mouse.click(u, v)
+        try:
+            wait_for(lambda: _saved(view.session.landmarks_path).get("nose"), 30, "the click to be saved")
+        except TimeoutError as e:
+            raise TimeoutError(f"{e}; the panel says: {view.gui.messages.content!r}") from None
+    sets = {p.name: _saved(p)["nose"].position for p in (standing.parent / "scan.annotators").glob("*.landmarks.json")}
+    assert set(sets) == {"anna.landmarks.json", "ben.landmarks.json"}
+    assert np.linalg.norm(sets["anna.landmarks.json"] - sets["ben.landmarks.json"]) > 0.1  # each their own
+    anna._list_others()  # "Reload the other sets"
+    assert "ben" in anna.gui.others.options
+    anna.gui.others.value = "ben"
+    anna.show_other()
+    assert "In grey: the 1 points of ben" in anna.gui.messages.content
+    # Ben's tab closed and opened again: his name is offered, and he is back on his scan, undo history too.
+    pages.pop().close()
+    wait_for(lambda: ben.client.client_id not in app.views, 30, "ben's tab to be closed")
+    page, _, again = tab()
+    page.get_by_role("dialog").get_by_role("button", name="ben").click()
+    wait_for(lambda: again.session, 60, "ben's scan to open again")
+    assert again.annotator == "ben" and again.session.scan.path == standing and again.session.can_undo

@@ -11,7 +11,7 @@ a point). Hotkeys (:mod:`goatlab.ui.hotkeys`, changed with ``--hotkeys FILE``) f
 assisted proposals, named and accepted one at a time; 3D Slicer ``.mrk.json``, CSV and MeshLab ``.pp``
 import and export; a reviewer's sign-off; another annotator's points in grey. Every
 change is saved at once beside the scan, and a scan open in one browser is refused to the others
-(``goatlab.annotate.AnnotationSession``: this file only wires widgets to it).
+(``goatlab.annotate.AnnotationSession``: the app only wires widgets to it).
 
     goatlab ui annotate sample_data/synth          # then open http://127.0.0.1:8080
 
@@ -19,6 +19,13 @@ Each browser tab is its own annotator, with its own scan. A tab opened while the
 is annotating in another (``--own-sets``), or on a dataset others have worked on, first asks who is
 annotating, offering the names known, and goes on with that annotator's scan and undo history; a
 single annotator's tab opens at once.
+
+This module is the app on its server (:class:`AnnotateApp`, one :class:`AnnotatorView` per tab) and
+its command line (:func:`main`); a tab's parts, one job each: ``annotate_view`` (the tab and its
+session), ``annotate_panel`` (the widgets and their texts, the reference pictures),
+``annotate_camera`` (aiming the camera), ``annotate_scene`` (the scan, the markers and their names),
+``annotate_scans`` (who is annotating, which scan is open), ``annotate_edits`` (clicks, drags,
+hotkeys, proposals, files and review).
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from goatlab.ui.annotate_edits import Assist, Editing, FilesAndReview
 from goatlab.ui.annotate_panel import AnnotatePanel
 from goatlab.ui.annotate_scans import Question, ScanNavigation, WhoIsAnnotating
 from goatlab.ui.annotate_scene import MarkerDrawing, ScanDrawing
-from goatlab.ui.common import guarded, notify
+from goatlab.ui.common import guarded, notify, report
 
 if TYPE_CHECKING:
     from goatlab.ui.annotate import AnnotateApp
@@ -74,14 +74,12 @@ class AnnotatorView:
     def error(self, message: str) -> None:
         """Show an error: a red notification and the messages panel, and the window asking who is
         annotating while it is open (nothing was changed)."""
-        self.gui.messages.content = f"**Error:** {message}"
         if self.who.question is not None:
             self.who.question.note.content = f"**{message}**"
-        notify(self.client, "Not done", message, error=True)
+        report(self.client, self.gui.messages, message, error=True)
 
     def info(self, message: str) -> None:
-        self.gui.messages.content = message
-        notify(self.client, "Done", message)
+        report(self.client, self.gui.messages, message)
 
     # ---- who, and which scan --------------------------------------------------------------------
 

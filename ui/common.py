@@ -2,6 +2,7 @@
 
 - :func:`start_server`: a viser server on 127.0.0.1 unless another host is asked for, with a warning
   then (the apps have no login: anyone who reaches the port can edit);
+- :func:`report`: a message in the app's messages panel and a notification;
 - :func:`guarded`: a callback wrapper that shows errors in the browser (a notification and the
   app's status panel) instead of losing them in the server's log;
 - :func:`colored_mesh_glb`: a mesh with per-vertex colours (and transparency) for the scene.
@@ -96,6 +97,14 @@ def notify(target: viser.ClientHandle | viser.ViserServer, title: str, body: str
     for client in clients:
         client.add_notification(title, body, color="red" if error else "green",
                                 auto_close_seconds=None if error else 4.0)  # fmt: skip
+
+
+def report(target: viser.ClientHandle | viser.ViserServer, messages: viser.GuiMarkdownHandle, message: str,
+           error: bool = False) -> None:  # fmt: skip
+    """Tell the user ``message``: in the app's ``messages`` panel (``**Error:** ...`` for an error) and
+    as a notification (:func:`notify`: "Done", or a red "Not done" that stays until closed)."""
+    messages.content = f"**Error:** {message}" if error else message
+    notify(target, "Not done" if error else "Done", message, error=error)
 
 
 def guarded(report: Callable[[str], None]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:

@@ -22,6 +22,10 @@ Kinect ``.mkv`` recording (:func:`goatlab.capture.sources.open_source`); a live 
 written). The default is the sample walk shipped in ``sample_data/sequence`` (``synthetic`` where
 goatlab is installed without it).
 
+This module is the fitting thread and its state (:class:`LiveApp`) and the command line
+(:func:`main`); ``live_source`` opens the source and paces it (:class:`Player`), ``live_scene``
+draws the points, the goat and its measurements, ``live_panel`` holds the widgets and their texts.
+
     goatlab ui live                          # the sample walk; then open http://127.0.0.1:8080
     goatlab ui live synthetic --frames 20 --seed 3
     goatlab ui live recordings/doe_17.mkv
@@ -52,7 +56,7 @@ from goatlab.fit.sequence import FrameOutcome, aggregate_measurements, fit_frame
 from goatlab.herd.records import HerdDB, HerdRecord
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
-from goatlab.ui.common import check_port, guarded, notify, serve_forever, start_server
+from goatlab.ui.common import check_port, guarded, notify, report, serve_forever, start_server
 from goatlab.ui.live_panel import LivePanel
 from goatlab.ui.live_scene import LiveScene, frame_points
 from goatlab.ui.live_source import SAMPLE_SEQUENCE, Player, each_frame, source_opener
@@ -161,8 +165,7 @@ class LiveApp:
 
     def error(self, message: str) -> None:
         """Show an error in every browser (a notification and the messages panel) and on stderr."""
-        self.gui.messages.content = f"**Error:** {message}"
-        notify(self.server, "Not done", message, error=True)
+        report(self.server, self.gui.messages, message, error=True)
         print(f"goatlab ui live: {message}", file=sys.stderr)
 
     def connect(self, client: viser.ClientHandle) -> None:

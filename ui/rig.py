@@ -29,7 +29,9 @@ from scipy.spatial.transform import Rotation
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model
 from goatlab.template.rebind import moved_joints, rebind, rest_joints, rest_position, save_versioned, template_mesh
-from goatlab.ui.common import colored_mesh_glb, guarded, heat_colors, look_at_box, notify, serve_forever, start_server
+from goatlab.ui.common import (  # fmt: skip
+    colored_mesh_glb, guarded, heat_colors, look_at_box, notify, report, serve_forever, start_server,
+)
 
 JOINT_COLORS = {"joint": (40, 90, 200), "selected": (220, 20, 110), "moved": (245, 150, 0)}
 BONE_COLOR = (30, 40, 60)
@@ -145,8 +147,7 @@ class RigApp:
     # ---- reporting ------------------------------------------------------------------------------
 
     def error(self, message: str) -> None:
-        self.gui.messages.content = f"**Error:** {message}"
-        notify(self.server, "Not done", message, error=True)
+        report(self.server, self.gui.messages, message, error=True)
 
     def _from_gui(self, action: Callable[[], None]) -> None:
         """Run a widget's action, unless the widget changed because the app set it."""
@@ -324,8 +325,8 @@ class RigApp:
             self.redraw()
 
     def redraw(self) -> None:
-        """Draw the goat shown: the mesh with the heat map, the skeleton, the gizmo, the texts."""
-        with self._lock:
+        """Draw the goat shown: the mesh with the heat map, the skeleton, the gizmo, the texts (one message)."""
+        with self._lock, self.server.atomic():
             self._draw()
 
     def _draw(self) -> None:

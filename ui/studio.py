@@ -10,8 +10,10 @@ accepted before is kept as ``*.prev.*``), its ``fit.json`` recording the stages 
 losses. "Build" learns a shape space from the accepted fits (:mod:`goatlab.fit.shape_space`; two
 goats at least), plots its explained variance, and lets
 sliders walk each component over +-3 standard deviations; "Save model" writes it as a new model
-file (a versioned name when the file exists; never the model in use). This file only wires widgets
-to those library calls.
+file (a versioned name when the file exists; never the model in use). The app only wires widgets
+to those library calls: this module holds the app's shared state (:class:`StudioApp`) and its command
+line (:func:`main`); ``studio_panel`` the widgets, ``studio_register`` the registration thread,
+``studio_fit`` the scan and fit drawn, ``studio_space`` the shape space.
 
     goatlab ui studio sample_data/synth           # then open http://127.0.0.1:8080
     goatlab ui studio scans/ --fits scans_fits/
@@ -37,7 +39,7 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import LandmarkSet, read_landmark_file
 from goatlab.io.meshes import load_scan
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
-from goatlab.ui.common import guarded, notify, serve_forever, start_server
+from goatlab.ui.common import guarded, report, serve_forever, start_server
 from goatlab.ui.studio_fit import VIEWS, FitDrawing
 from goatlab.ui.studio_panel import StudioPanel
 from goatlab.ui.studio_register import Fitted, Registering
@@ -80,12 +82,10 @@ class StudioApp:
 
     def error(self, message: str) -> None:
         """Show an error in every browser: a red notification and the messages panel (nothing was written)."""
-        self.gui.messages.content = f"**Error:** {message}"
-        notify(self.server, "Not done", message, error=True)
+        report(self.server, self.gui.messages, message, error=True)
 
     def info(self, message: str) -> None:
-        self.gui.messages.content = message
-        notify(self.server, "Done", message)
+        report(self.server, self.gui.messages, message)
 
     # ---- scans and accepted fits ----------------------------------------------------------------
 

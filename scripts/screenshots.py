@@ -20,22 +20,22 @@ changed but the pictures) and photographs it in headless chromium (``tests/brows
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import shutil
 import sys
 import tempfile
 from collections.abc import Callable
-from contextlib import closing
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from goatlab.annotate.dataset import landmarks_path_for
 from goatlab.annotate.session import write_resume
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, write_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, GoatModel, load_model
+from goatlab.threads import torch_threads
 from goatlab.ui.annotate import VIEWS, AnnotateApp
 from goatlab.ui.live import LiveApp, source_opener
 from goatlab.ui.rig import RigApp
@@ -67,7 +67,7 @@ def annotate_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
     other = [dataclasses.replace(lm, position=lm.position + rng.normal(0, 0.006, 3)) for lm in kept if lm.position is not None]
     write_landmarks(landmarks_path_for(frame / "scan.ply", "ben"), LandmarkSet(other, "m", "scan.ply", annotator="ben"))
     paths = []
-    with closing(Served(browser)) as served:
+    with contextlib.closing(Served(browser)) as served:
         app = AnnotateApp(served.server, work / "synth", "anna", None, DEFAULT_MODEL_PATH)
         page, client = served.open()
         view = wait_for(lambda: app.views.get(client.client_id), 20, "the app's view")
@@ -101,7 +101,7 @@ def annotate_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
 
 def rig_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
     """The rig app with the right elbow selected and bent, its weights as a heat map."""
-    with closing(Served(browser)) as served:
+    with contextlib.closing(Served(browser)) as served:
         app = RigApp(served.server, load_model(DEFAULT_MODEL_PATH), DEFAULT_MODEL_PATH, selected="elbow_r")
         page, _ = served.open()
         pose = np.zeros_like(app.pose)
@@ -114,7 +114,7 @@ def rig_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
 def live_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
     """The live view paused once four frames of its default source, the sample walk, have fitted well."""
     goat = GoatModel.load(DEFAULT_MODEL_PATH)
-    with closing(Served(browser)) as served:
+    with contextlib.closing(Served(browser)) as served:
         # Every frame fitted in turn: at the sensor's 30 frames a second the 12-frame walk would be over
         # before a second fit, and the picture wants a few good fits in its table.
         app = LiveApp(served.server, source_opener(None, goat.data, 12, 0), FrameFitter(goat), drop_frames=False)
@@ -131,7 +131,7 @@ def studio_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
     """The studio with the sample dataset's first scan registered with the full stages and accepted."""
     data = work / "synth"
     shutil.copytree(SAMPLE, data, ignore=shutil.ignore_patterns("views"))
-    with closing(Served(browser)) as served:
+    with contextlib.closing(Served(browser)) as served:
         app = StudioApp(served.server, data, DEFAULT_MODEL_PATH, work / "fits")
         page, _ = served.open()
         app.register().join()
@@ -147,12 +147,14 @@ def _shot(page, path: Path) -> Path:
     return path
 
 
-# app -> (what photographs it, the browser's viewport: width, height)
-PICTURES: dict[str, tuple[Callable[[Browser, Path, Path], list[Path]], tuple[int, int]]] = {
-    "annotate": (annotate_pictures, (1440, 860)),
-    "rig": (rig_pictures, (1440, 860)),
-    "live": (live_pictures, (1440, 1000)),
-    "studio": (studio_pictures, (1440, 1000)),
+# app -> (what photographs it, the browser's viewport (width, height), the torch threads it runs with:
+# the fitting apps one, as they do; None the process's own, with which the annotate pictures were
+# taken: the drawn copy of the scan is decimated by Open3D, whose OpenMP threads torch's setting changes).
+PICTURES: dict[str, tuple[Callable[[Browser, Path, Path], list[Path]], tuple[int, int], int | None]] = {
+    "annotate": (annotate_pictures, (1440, 860), None),
+    "rig": (rig_pictures, (1440, 860), None),
+    "live": (live_pictures, (1440, 1000), 1),
+    "studio": (studio_pictures, (1440, 1000), 1),
 }
 
 
@@ -166,15 +168,15 @@ def main() -> None:
         ap.error(f"unknown app {unknown[0]!r} (apps: {', '.join(PICTURES)})")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(1)  # as the apps do
-    with Browser() as browser, tempfile.TemporaryDirectory() as work:
+    with Browser() as browser:
         for name in args.apps or PICTURES:
-            photograph, (width, height) = PICTURES[name]
+            photograph, (width, height), threads = PICTURES[name]
             browser.viewport = {"width": width, "height": height}
-            folder = Path(work) / name
-            folder.mkdir()
-            for path in photograph(browser, folder, out):
-                print(path)
+            with tempfile.TemporaryDirectory() as work, (
+                contextlib.nullcontext() if threads is None else torch_threads(threads)
+            ):  # fmt: skip
+                for path in photograph(browser, Path(work), out):
+                    print(path)
 
 
 if __name__ == "__main__":

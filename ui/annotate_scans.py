@@ -188,7 +188,7 @@ class ScanNavigation:
             view.files.list_others()
             view.drawing.show()
             view.highlighted = None
-            view.refresh(LANDMARK_NAMES)
+            view.refresh(LANDMARK_NAMES, at_once=False)  # the scan just drawn: see refresh
             self._show_list()
             view.camera.framed = False
             view.camera.frame()

@@ -199,7 +199,7 @@ class MarkerDrawing:
             return
         self._label_axis = right
         session = view.session
-        with view.lock, view.client.atomic():
+        with view.lock:
             for name, (label, _) in self.labels.items():
                 lm = session.get(name)
                 if lm is not None and lm.position is not None:
@@ -222,7 +222,7 @@ class MarkerDrawing:
         """Show the names of the landmarks on the side of the scan facing the camera (and the proposals')."""
         view = self.view
         eye = view.camera.eye()
-        with view.lock, view.client.atomic():
+        with view.lock:
             for label, normal in self.labels.values():
                 self._face(label, normal, eye)
             for _, label in self.proposed.values():

@@ -3,6 +3,7 @@ that show and change it (panel, camera, scene, who is annotating, scans, edits, 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 from collections.abc import Iterable
@@ -144,11 +145,16 @@ class AnnotatorView:
                     changed.add(name)
         return changed
 
-    def refresh(self, changed: Iterable[str]) -> None:
-        """Redraw the landmarks in ``changed`` and the current one (before and after), then the texts."""
+    def refresh(self, changed: Iterable[str], at_once: bool = True) -> None:
+        """Redraw the landmarks in ``changed`` and the current one (before and after), then the texts.
+
+        ``at_once``: the markers, names and rows go out in one message (``client.atomic()``). Not
+        right after the scan was drawn: batched with it, the browser draws the scan otherwise (some
+        of its holes differ in the screenshots), so a scan opened sends its markers as before.
+        """
         session = self.session
         current = session.current
-        with self.client.atomic():  # the markers, names and rows in one message
+        with self.client.atomic() if at_once else contextlib.nullcontext():
             for name in (set(changed) | {self.highlighted, current}) - {None}:
                 self.markers.show(name)
         self.client.flush()  # the markers go out at once; the texts and the next picture follow

@@ -172,7 +172,6 @@ def agreement(goats: int, seed: int, rows=ROWS) -> None:
     from goatlab.fit.observation import observe
     from goatlab.fit.rgbd import FrameFitter
     from goatlab.io.errors import GoatlabInputError
-    from goatlab.measure.measurements import MEASUREMENT_KEYS
     from goatlab.model import GoatModel
 
     torch.set_num_threads(1)

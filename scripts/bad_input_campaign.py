@@ -786,13 +786,13 @@ def build_cases() -> list[Case]:
 
     sy = small("synth", "dataset", SYNTH_SMALL)
 
-    add("synth:frames_negative", lambda c: sy(c, "--frames", "-1"))
-    add("synth:frames_0", lambda c: sy(c, "--frames", "0"))
-    add("synth:goats_0", lambda c: sy(c, "--goats", "0"))
-    add("synth:goats_negative", lambda c: sy(c, "--goats", "-2"))
-    add("synth:views_0", lambda c: sy(c, "--views", "0"))
-    add("synth:views_9", lambda c: sy(c, "--views", "9"))
-    add("synth:category_nonsense", lambda c: sy(c, "--categories", "standing", "dancing"))
+    synth_faults = {  # case -> the fault's arguments (and a note)
+        "frames_negative": ("--frames", "-1"), "frames_0": ("--frames", "0"), "goats_0": ("--goats", "0"),
+        "goats_negative": ("--goats", "-2"), "views_0": ("--views", "0"), "views_9": ("--views", "9"),
+        "category_nonsense": ("--categories", "standing", "dancing"),
+    }  # fmt: skip
+    for name, fault in synth_faults.items():
+        add(f"synth:{name}", lambda c, fault=fault: sy(c, *fault))
     add("synth:seed_negative", lambda c: sy(c, "--seed", "-1"), "numpy refuses negative seeds")
     add_out_faults("synth", lambda c: ["synth", "OUT", *SYNTH_SMALL], "dataset_out", empty_only=True)
     add_model_faults("synth", lambda c: ["synth", str(c.out("dataset")), *SYNTH_SMALL])
@@ -800,11 +800,12 @@ def build_cases() -> list[Case]:
     # ---- synth-view -------------------------------------------------------------------------------------
     sv = small("synth-view", "seq", SYNTH_VIEW_SMALL)
 
-    add("synth-view:frames_negative", lambda c: sv(c, "--frames", "-1"))
-    add("synth-view:frames_0", lambda c: sv(c, "--frames", "0"))
-    add("synth-view:category_nonsense", lambda c: sv(c, "--category", "nonsense"))
-    add("synth-view:view_nonsense", lambda c: sv(c, "--view", "nonsense"))
-    add("synth-view:seed_negative", lambda c: sv(c, "--seed", "-1"))
+    view_faults = {
+        "frames_negative": ("--frames", "-1"), "frames_0": ("--frames", "0"), "category_nonsense": ("--category", "nonsense"),
+        "view_nonsense": ("--view", "nonsense"), "seed_negative": ("--seed", "-1"),
+    }  # fmt: skip
+    for name, fault in view_faults.items():
+        add(f"synth-view:{name}", lambda c, fault=fault: sv(c, *fault))
     add_out_faults("synth-view", lambda c: ["synth-view", "OUT", *SYNTH_VIEW_SMALL], "seq_out", empty_only=True)
     add_model_faults("synth-view", lambda c: ["synth-view", str(c.out("seq")), *SYNTH_VIEW_SMALL])
 

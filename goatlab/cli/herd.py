@@ -49,14 +49,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("herd", help="a herd's measurements over time: growth charts and CSV (see --herd on measure, "
                        "register, fit-rgbd)")  # fmt: skip
     herd = p.add_subparsers(dest="herd_command", required=True)
-    q = herd.add_parser("report", help="growth charts of one goat, each measure with the breed's reference range")
-    q.add_argument("db", help="the herd file")
+    db = argparse.ArgumentParser(add_help=False)
+    db.add_argument("db", help="the herd file")
+    q = herd.add_parser("report", parents=[db], help="growth charts of one goat, each measure with the breed's "
+                        "reference range")  # fmt: skip
     q.add_argument("--goat", required=True, help="the goat's ID")
     q.add_argument("--out", required=True, help="the PNG to write")
     q.add_argument("--born", help="the goat's birth date (YYYY-MM-DD), if the herd file has none (from --ear-tags)")
     q.set_defaults(func=cmd_herd_report)
-    q = herd.add_parser("export", help="the records as CSV")
-    q.add_argument("db", help="the herd file")
+    q = herd.add_parser("export", parents=[db], help="the records as CSV")
     q.add_argument("--csv", required=True, metavar="OUT.csv", help="the CSV file to write")
     q.add_argument("--goat", help="one goat's records only")
     q.set_defaults(func=cmd_herd_export)

@@ -31,7 +31,8 @@ from PIL import Image
 from common import machine_line
 from goatlab.io.landmarks import read_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES
-from goatlab.ui.annotate import STATUS_COLORS, AnnotateApp
+from goatlab.ui.annotate import AnnotateApp
+from goatlab.ui.annotate_scene import STATUS_COLORS
 from goatlab.ui.common import start_server
 
 REPO = Path(__file__).resolve().parents[1]

@@ -36,8 +36,10 @@ from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.landmarks import LandmarkSet, read_landmarks, write_landmarks
 from goatlab.model import DEFAULT_MODEL_PATH, LANDMARK_NAMES, GoatModel, load_model
 from goatlab.threads import torch_threads
-from goatlab.ui.annotate import VIEWS, AnnotateApp
-from goatlab.ui.live import LiveApp, source_opener
+from goatlab.ui.annotate import AnnotateApp
+from goatlab.ui.annotate_camera import VIEWS
+from goatlab.ui.live import LiveApp
+from goatlab.ui.live_source import source_opener
 from goatlab.ui.rig import RigApp
 from goatlab.ui.studio import StudioApp
 

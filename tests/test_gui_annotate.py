@@ -109,7 +109,7 @@ def _hole_pixel(session, camera: CameraView, region: np.ndarray) -> tuple[float,
 def test_opens_the_first_unfinished_scan_framed_and_a_hole_click_at_a_leg_saves_nothing_wrong(
     browser, gui, pictures, tmp_path
 ) -> None:
-    from goatlab.ui.annotate import PANEL_PX
+    from goatlab.ui.annotate_camera import PANEL_PX
 
     data = _dataset(tmp_path / "synth", done=("standing_00",))
     app, page, view, session = _open_app(gui, data, pictures, "a scan to open, with no click")

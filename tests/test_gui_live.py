@@ -51,7 +51,7 @@ def test_apps_refuse_bad_arguments_in_one_line(capsys) -> None:
 def test_live_sources(model_data) -> None:
     from goatlab.capture.sources import FolderSource, camera_device
     from goatlab.synth.single_view import SyntheticWalk
-    from goatlab.ui.live import SAMPLE_SEQUENCE, source_opener
+    from goatlab.ui.live_source import SAMPLE_SEQUENCE, source_opener
 
     opener = source_opener("synthetic", model_data, 5, 0)
     walk = opener()
@@ -64,7 +64,8 @@ def test_live_sources(model_data) -> None:
 
 @pytest.mark.skipif(importlib.util.find_spec("pyk4a") is not None, reason="pyk4a is installed: no message to check")
 def test_live_shows_why_the_kinect_cannot_open(model_data, served) -> None:
-    from goatlab.ui.live import LiveApp, source_opener
+    from goatlab.ui.live import LiveApp
+    from goatlab.ui.live_source import source_opener
 
     app = LiveApp(served.server, source_opener("kinect", model_data, 1, 0), FrameFitter(GoatModel(model_data)))
     served.defer(app.close)
@@ -266,7 +267,8 @@ def test_live_keeps_serving_and_drops_frames_while_a_slow_fit_runs(gui, model_da
     still answers (its Pause button pauses, the panel's message reaches it), the frames that arrived
     meanwhile are dropped but the newest, which is fitted next, and the panel shows the count."""
     from goatlab.capture.sources import open_source
-    from goatlab.ui.live import SAMPLE_SEQUENCE, LiveApp
+    from goatlab.ui.live import LiveApp
+    from goatlab.ui.live_source import SAMPLE_SEQUENCE
 
     if SAMPLE_SEQUENCE is None or not SAMPLE_SEQUENCE.is_dir():
         pytest.skip("no sample walk in this install")

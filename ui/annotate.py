@@ -44,15 +44,11 @@ from goatlab.annotate.scan import Scan, load_scan
 from goatlab.annotate.session import Proposer
 from goatlab.fit.assist import model_proposer
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
-from goatlab.ui.annotate_camera import OPEN_VIEW, PANEL_PX, VIEWS
 from goatlab.ui.annotate_panel import ReferencePictures
-from goatlab.ui.annotate_scene import MARKER_RADIUS, STATUS_COLORS
 from goatlab.ui.annotate_view import AnnotatorView
 from goatlab.ui.common import check_port, guarded, serve_forever, start_server
 from goatlab.ui.hotkeys import Hotkey, load_hotkeys
 
-# Shown to scripts and benchmarks under the app's name.
-__all__ = ["AnnotateApp", "AnnotatorView", "MARKER_RADIUS", "OPEN_VIEW", "PANEL_PX", "STATUS_COLORS", "VIEWS", "main"]
 
 FILL_LIGHT = 2.2  # the hemisphere light's intensity: the scan about as bright as under viser's environment map
 DISPLAY_CACHE = 4  # scans whose drawn copy the app keeps

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
+from goatlab import tolerances as tol
 from goatlab.ui.common import look_at_box
 
 if TYPE_CHECKING:
@@ -126,4 +127,4 @@ class CameraControl:
         camera = self.camera
         right = np.cross(np.asarray(camera.look_at) - np.asarray(camera.position), [0.0, 0.0, 1.0])
         norm = float(np.linalg.norm(right))
-        return right / norm if norm > 1e-9 else np.array([0.0, 1.0, 0.0])
+        return right / norm if norm > tol.DEGENERATE else np.array([0.0, 1.0, 0.0])

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import viser
 
+from goatlab import tolerances as tol
 from goatlab.ui.common import SCAN_COLOR, colored_mesh_glb
 
 if TYPE_CHECKING:
@@ -212,7 +213,7 @@ class MarkerDrawing:
         facing = True
         if eye is not None:
             at = np.asarray(label.position, dtype=np.float64)
-            to_eye = (eye - at) / max(float(np.linalg.norm(eye - at)), 1e-9)
+            to_eye = (eye - at) / max(float(np.linalg.norm(eye - at)), tol.DEGENERATE)
             facing = float(np.dot(normal, to_eye)) > LABEL_FACING
         visible = facing and bool(self.view.gui.names.value)
         if label.visible != visible:

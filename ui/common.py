@@ -26,6 +26,7 @@ import numpy as np
 import trimesh
 import viser
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 
 log = logging.getLogger(__name__)
@@ -216,7 +217,7 @@ def look_at_box(
     distance = 1.1 * radius / half
     up = np.array([0.0, 0.0, 1.0])
     right = np.cross(-d, up)
-    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-6 else np.array([0.0, 1.0, 0.0])
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > tol.UNIT else np.array([0.0, 1.0, 0.0])
     offset = right * shift * distance * np.tan(float(camera.fov) / 2.0)
     camera.up_direction = tuple(up)
     camera.position = tuple(center + distance * d + offset)

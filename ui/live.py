@@ -59,11 +59,9 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
 from goatlab.ui.common import check_port, guarded, notify, report, serve_forever, start_server
 from goatlab.ui.live_panel import LivePanel
-from goatlab.ui.live_scene import LiveScene, frame_points
-from goatlab.ui.live_source import SAMPLE_SEQUENCE, Player, each_frame, source_opener
+from goatlab.ui.live_scene import LiveScene
+from goatlab.ui.live_source import Player, each_frame, source_opener
 
-# Shown to scripts and tests under the app's name.
-__all__ = ["SAMPLE_SEQUENCE", "LiveApp", "Player", "each_frame", "frame_points", "main", "source_opener"]
 
 RATE_WINDOW = 10  # fits (and frames drawn) whose times give the rates shown
 REFINE_DUTY = 0.25  # the share of the time the one shape's refiner may take (ShapeRefiner's duty)

@@ -26,6 +26,7 @@ import torch
 import viser
 from scipy.spatial.transform import Rotation
 
+from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model
 from goatlab.template.rebind import moved_joints, rebind, rest_joints, rest_position, save_versioned, template_mesh
@@ -279,7 +280,7 @@ class RigApp:
         if event.phase != "end":  # while dragging only the sphere follows; the goat follows at release
             self.joint_handles[j].position = tuple(position)
             return
-        if np.linalg.norm(position - self.posed_joints[j]) < 1e-6:  # the rings turned it, the arrows did not move it
+        if np.linalg.norm(position - self.posed_joints[j]) < tol.UNIT:  # the rings turned it, the arrows did not move it
             self.rotate_joint(j, np.asarray(event.target.wxyz))
             return
         try:

@@ -20,7 +20,8 @@ from goatlab.model.poses import POSE_NAMES, example_pose
 from goatlab.model.skeleton import JOINT_INDEX, JOINT_NAMES, LANDMARK_NAMES, PART_NAMES
 from goatlab.template.anatomy import GoatAnatomy
 from goatlab.template.body_plan import body_plan
-from goatlab.template.build import TemplateConfig, build_template
+from goatlab.synth.breed_priors import shipped_model
+from goatlab.template.build import TemplateConfig
 from goatlab.template.surface import loop_subdivision_matrix
 
 PAPER_MEANS_MM = {"body_length": 779, "body_height": 715, "hip_height": 740, "chest_width": 214, "hip_width": 231,
@@ -166,7 +167,7 @@ def test_loop_subdivision_matrix_matches_trimesh() -> None:
 @pytest.fixture(scope="module")
 def rebuilt_model(tmp_path_factory) -> Path:
     """The template rebuilt from code with the default seed, saved as the CLI saves it."""
-    return save_model(build_template(TemplateConfig()), tmp_path_factory.mktemp("template") / "rebuilt.npz")
+    return save_model(shipped_model(TemplateConfig()), tmp_path_factory.mktemp("template") / "rebuilt.npz")
 
 
 @pytest.mark.slow  # 2.5 min on 2 quiet cores, 5 on busy ones

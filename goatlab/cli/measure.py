@@ -32,6 +32,8 @@ def cmd_info(args: argparse.Namespace) -> None:
         "landmark_names": [str(n) for n in model.landmark_names],
         "part_names": [str(n) for n in model.part_names],
         "mean_measurements": mean.to_json_dict(),
+        "breeds": list(model.breeds),
+        "shape_priors": ["population", *(f"breed:{b}" for b in model.breeds)],
     }
     if args.json:
         print(json.dumps(info, indent=2))
@@ -39,6 +41,7 @@ def cmd_info(args: argparse.Namespace) -> None:
     print(f"goat model: {info['model']}")
     print(f"  {info['vertices']} vertices, {info['faces']} faces, {info['joints']} joints, "
           f"{info['landmarks']} landmarks, {info['shape_components']} shape components")  # fmt: skip
+    print("  shape priors: population" + (f"; breeds (--breed): {', '.join(model.breeds)}" if model.breeds else ""))
     print_measurements(mean, "the mean shape", as_json=False)
 
 

@@ -10,7 +10,8 @@ import logging
 from pathlib import Path
 
 from goatlab.cli.shared import (
-    add_result_options, at_least, herd_target, model_data, print_measurements, read_stages, record_in_herd,
+    add_breed_option, add_result_options, at_least, check_breed, herd_target, model_data, print_measurements,
+    read_stages, record_in_herd,
 )
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.paths import check_output_file, check_output_folder, remove_empty_folders
@@ -18,13 +19,14 @@ from goatlab.io.paths import check_output_file, check_output_folder, remove_empt
 
 def cmd_template(args: argparse.Namespace) -> None:
     from goatlab.model import save_model
-    from goatlab.template.build import TemplateConfig, build_template
+    from goatlab.synth.breed_priors import shipped_model
+    from goatlab.template.build import TemplateConfig
 
     check_output_file(args.out, (".npz",))
-    cfg = TemplateConfig(seed=args.seed, herd_size=args.herd)
-    model = build_template(cfg)
+    model = shipped_model(TemplateConfig(seed=args.seed, herd_size=args.herd))
     path = save_model(model, args.out)
-    print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components")
+    print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components, "
+          f"shape priors of {len(model.breeds)} breeds")  # fmt: skip
 
 
 def cmd_model_export(args: argparse.Namespace) -> None:
@@ -47,6 +49,21 @@ def cmd_model_import(args: argparse.Namespace) -> None:
     print(f"wrote {path} from {args.glb}: {back.summary()}")
 
 
+def cmd_model_add_breeds(args: argparse.Namespace) -> None:
+    from goatlab.model import save_model
+    from goatlab.synth.breed_priors import with_breed_priors
+    from goatlab.synth.breeds import BREEDS
+
+    out = check_output_file(args.out, (".npz",))
+    breeds = args.breeds or tuple(BREEDS)
+    unknown = [b for b in breeds if b not in BREEDS]
+    if unknown:
+        raise GoatlabInputError(f"unknown breed {unknown[0]!r}; the body plans known are {', '.join(BREEDS)}")
+    model = with_breed_priors(model_data(args.model), breeds, args.goats, args.seed)
+    path = save_model(model, out)
+    print(f"wrote {path}: shape priors of {', '.join(model.breeds)} ({args.goats} does each)")
+
+
 def cmd_register(args: argparse.Namespace) -> None:
     from goatlab.fit.batch import Job, discover_scans, run_batch
     from goatlab.fit.register import register_files, register_job
@@ -58,6 +75,7 @@ def cmd_register(args: argparse.Namespace) -> None:
     src, out = Path(args.scan), Path(args.out)
     if not src.exists():
         raise GoatlabInputError(f"{src}: no such scan or dataset")
+    check_breed(args)
     check_output_folder(out)
     if src.is_file():
         landmarks = Path(args.landmarks) if args.landmarks else src.with_name(f"{src.stem}.landmarks.json")
@@ -66,8 +84,10 @@ def cmd_register(args: argparse.Namespace) -> None:
         herd = herd_target(args, [str(src)])
         import torch
 
+        from goatlab.model import GoatModel
+
         torch.set_num_threads(1)  # as each worker of a batch registers its scan
-        reg = register_files(src, landmarks, out, args.model, stages=stages)
+        reg = register_files(src, landmarks, out, GoatModel.load(args.model, breed=args.breed), stages=stages)
         if herd is not None:
             record_in_herd(herd, str(src), "register", args.json, fit_dir=str(out))
         if args.json:
@@ -98,7 +118,8 @@ def cmd_register(args: argparse.Namespace) -> None:
         logging.getLogger("distributed").setLevel(logging.ERROR)
     out_existed = out.exists()
     jobs = [Job(e.job_id, out / e.job_id, {"scan": str(e.scan), "landmarks": str(e.landmarks), "model": args.model,
-                                           "goat_id": e.goat_id, "frame_id": e.frame_id, "stages": stages})
+                                           "goat_id": e.goat_id, "frame_id": e.frame_id, "stages": stages,
+                                           "breed": args.breed})
             for e in ready]  # fmt: skip
     results = run_batch(jobs, register_job, scheduler=args.scheduler, workers=args.workers, progress=not args.json)
     for entry, result in zip(ready, results):  # this run's fits, and earlier ones the herd file lacks
@@ -142,9 +163,10 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
         cold, track = single_view_stages(stages, args.stages)
     torch.set_num_threads(1)
     detector = keypoint_finder(args.keypoints, args.detector, args.source)  # refuses both at once
+    check_breed(args)
     check_output_folder(args.out)
     herd = herd_target(args, [str(args.source)])
-    fitter = FrameFitter(GoatModel.load(args.model), cold, track)
+    fitter = FrameFitter(GoatModel.load(args.model, breed=args.breed), cold, track)
     with open_source(args.source, fitter.model.data) as source:
         frames = ((f.name, f.frame) for f in source)
         if args.max_frames:
@@ -282,6 +304,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--base", help="the model the file was exported from (default: the shipped one)")
     q.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
     q.set_defaults(func=cmd_model_import)
+    q = model.add_parser("add-breeds", help="each breed's shape prior (mean and covariance of the betas of does "
+                         "drawn of its body plan) into a model file, for --breed")  # fmt: skip
+    q.add_argument("model", nargs="?", help="model .npz (default: the shipped one)")
+    q.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
+    q.add_argument("--breeds", nargs="+", default=None, metavar="NAME", help="the breeds (default: every body plan "
+                   "of goatlab/synth/breeds.py)")  # fmt: skip
+    q.add_argument("--goats", type=at_least(2), default=16, help="does drawn per breed (about 1.3 s each)")
+    q.add_argument("--seed", type=at_least(0), default=0, help="seed of the does")
+    q.set_defaults(func=cmd_model_add_breeds)
 
     p = sub.add_parser("register", help="fit the model to a fused scan from its landmarks, or to every scan of a dataset")
     p.add_argument("scan", help="a scan file, or a dataset folder (synthetic layout, or scans with <stem>.landmarks.json)")
@@ -291,6 +322,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", choices=["train", "test"], help="a dataset's split only")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: a local cluster")
     p.add_argument("--workers", type=at_least(1), help="local worker processes (default: the machine's cores)")
+    add_breed_option(p)
     add_result_options(p, "print the fit (or the batch summary) as JSON",
                        "a stage file (JSON {\"format\": \"goatlab.stages/1\", \"stages\": [...]}, each stage as "
                        "in goatlab/fit/stages.py) run in its order instead of the default landmarks, pose, shape, "
@@ -307,6 +339,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--keep-failed", action="store_true",
                    help="write a single frame's fit folder even when the fit failed (for inspection)")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
+    add_breed_option(p)
     add_result_options(p, "print the measurements as JSON",
                        "a stage file (goatlab.stages/1, as for register): a stage named \"track\" replaces the "
                        "tracking stage of a sequence's warm-started frames; the others, two at least and in their "

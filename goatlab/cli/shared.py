@@ -72,6 +72,18 @@ def print_measurements(m: Measurements, how: str, as_json: bool) -> None:
     print(f"  {'chest girth (ellipse)':<24} {m.chest_girth_ellipse:7.1f}")
 
 
+def add_breed_option(p: argparse.ArgumentParser) -> None:
+    """``--breed NAME``: fit under that breed's shape prior (the model file's breed priors)."""
+    p.add_argument("--breed", help="fit with this breed's shape prior instead of the population's (goatlab info "
+                   "lists the model's breeds)")  # fmt: skip
+
+
+def check_breed(args: argparse.Namespace) -> None:
+    """Refuse ``--breed`` before any work when the model does not hold it (one line listing the known)."""
+    if args.breed is not None:
+        model_data(args.model).breed_prior(args.breed, args.model or "the shipped model")
+
+
 def add_result_options(p: argparse.ArgumentParser, json_help: str, stages_help: str | None = None) -> None:
     """The options a measuring command (measure, register, fit-rgbd) ends with: ``--stages FILE``
     (given its help), ``--json`` and the herd options: ``--herd DB`` and the goat's ID (typed, a

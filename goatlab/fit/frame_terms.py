@@ -74,7 +74,7 @@ class FrameTerms:
         self.outside = torch.as_tensor(obs.outside, dtype=dtype)[None, None]
         self.depth = np.nan_to_num(obs.depth, nan=0.0)
         self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
-        self.priors = Priors.build(model.joint_names, subset_collisions(goat), dtype)
+        self.priors = Priors.build(model.joint_names, subset_collisions(goat), dtype, model.shape_prior)
         self.soles = sole_vertices(goat)
         if obs.keypoints is not None:
             kp = obs.keypoints

@@ -46,9 +46,13 @@ class FitParams:
 
     @classmethod
     def zeros(cls, model: GoatModel) -> FitParams:
+        """The rest pose at the origin, unit scale, no displacements, and the betas at the shape prior's
+        mean (zero under the population prior)."""
         z = model.v_template.new_zeros
-        return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), z(1, model.num_betas),
-                   z(1, model.num_vertices, 3))  # fmt: skip
+        prior = model.shape_prior
+        betas = z(1, model.num_betas) if prior.mean is None else \
+            torch.as_tensor(prior.centre(model.num_betas), dtype=z(0).dtype)[None]  # fmt: skip
+        return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), betas, z(1, model.num_vertices, 3))
 
     @classmethod
     def from_similarity(cls, model: GoatModel, sim: Similarity) -> FitParams:

@@ -18,6 +18,7 @@ from torch import Tensor
 from goatlab import tolerances as tol
 from goatlab.fit.optimise import UNIT
 from goatlab.fit.stages import Stage
+from goatlab.model.pca import ShapePrior
 from goatlab.model.skeleton import JOINT_NAMES
 
 if TYPE_CHECKING:
@@ -82,11 +83,6 @@ def joint_limit_loss(pose: Tensor, lower: Tensor, upper: Tensor) -> Tensor:
 def pose_l2(pose: Tensor) -> Tensor:
     """Squared norm of the non-root joint rotations (B, J, 3), mean over B: stay near the rest pose."""
     return (pose[:, 1:] ** 2).sum(dim=(1, 2)).mean()
-
-
-def shape_prior(betas: Tensor) -> Tensor:
-    """Mahalanobis norm of standard-normal shape coefficients (B, K), mean over B."""
-    return (betas**2).sum(dim=1).mean()
 
 
 # Leg chains whose vertices must stay out of the other legs and the udder.
@@ -199,11 +195,13 @@ class Priors:
     lower: Tensor  # (J, 3) joint limits, radians
     upper: Tensor  # (J, 3)
     collision: CollisionModel  # its vertex ids index the vertices that :meth:`terms` is given
+    shape: ShapePrior  # the shape coefficients' Gaussian (the model's: population or breed)
 
     @classmethod
-    def build(cls, joint_names: tuple[str, ...], collision: CollisionModel, dtype: torch.dtype) -> Priors:
+    def build(cls, joint_names: tuple[str, ...], collision: CollisionModel, dtype: torch.dtype,
+              shape: ShapePrior) -> Priors:  # fmt: skip
         lo, hi = joint_limits(joint_names)
-        return cls(torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype), collision)
+        return cls(torch.as_tensor(lo, dtype=dtype), torch.as_tensor(hi, dtype=dtype), collision, shape)
 
     def terms(self, stage: Stage, pose: Tensor, betas: Tensor, vertices: Tensor, joints: Tensor) -> dict[str, Tensor]:
         """The unweighted prior terms (units of :mod:`goatlab.fit.stages`) whose weight in ``stage`` is
@@ -223,5 +221,5 @@ class Priors:
         if w("pose_l2"):
             terms["pose_l2"] = pose_l2(pose)
         if w("shape"):
-            terms["shape"] = shape_prior(betas)
+            terms["shape"] = self.shape.loss(betas)
         return terms

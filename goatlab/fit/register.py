@@ -130,7 +130,7 @@ class ScanTerms:
         self.rng = np.random.default_rng(seed)
         self.faces = model.faces
         data = model.data
-        self.priors = Priors.build(model.joint_names, CollisionModel.of_model(data), dtype)
+        self.priors = Priors.build(model.joint_names, CollisionModel.of_model(data), dtype, model.shape_prior)
         self.regulariser = MeshRegulariser.build(data.f, data.num_vertices, dtype)
         stiff_names = [str(n) for n in data.part_names]
         self.part_labels = np.asarray(data.part_labels)
@@ -235,7 +235,7 @@ def register_scan(
     timings["total"] = time.perf_counter() - t0
     return Registration(params=params, posed_vertices=posed, rest_vertices=rest, faces=np.asarray(model.data.f),
                         initial=sim, stages=logs, metrics=metrics, quality=grade(metrics, REGISTRATION_BANDS),
-                        timings_s=timings, measurements=measurements)  # fmt: skip
+                        timings_s=timings, measurements=measurements, shape_prior=model.shape_prior.name)  # fmt: skip
 
 
 def scan_metrics(
@@ -329,18 +329,18 @@ def register_files(
 
 
 @functools.lru_cache(maxsize=4)
-def _cached_model(path: str | None) -> GoatModel:
-    return GoatModel.load(path)
+def _cached_model(path: str | None, breed: str | None) -> GoatModel:
+    return GoatModel.load(path, breed=breed)
 
 
 def register_job(
     out_dir: Path, scan: str, landmarks: str, model: str | None = None, goat_id: str | None = None,
-    frame_id: str | None = None, stages: Sequence[Stage] = REGISTRATION_STAGES,
+    frame_id: str | None = None, stages: Sequence[Stage] = REGISTRATION_STAGES, breed: str | None = None,
 ) -> dict:  # fmt: skip
     """One job of a batch (:func:`goatlab.fit.batch.run_batch`): register and write into ``out_dir``.
 
     Returns the metrics, quality flag and seconds (small, picklable). A worker loads each model once.
     """
     with torch_threads(1):  # one scan per core: a batch parallelises over scans
-        reg = register_files(scan, landmarks, out_dir, _cached_model(model), goat_id, frame_id, stages=stages)
+        reg = register_files(scan, landmarks, out_dir, _cached_model(model, breed), goat_id, frame_id, stages=stages)
     return {"metrics": reg.metrics, "quality": reg.quality["flag"], "seconds": reg.timings_s["total"]}

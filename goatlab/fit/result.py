@@ -36,6 +36,7 @@ class ModelFit:
     timings_s: dict[str, float]  # seconds per stage, "metrics" and "total"
     measurements: Measurements  # of rest_vertices, mm
     std: dict[str, float] = dataclasses.field(default_factory=dict)  # per-measure standard deviation, mm; {}: none
+    shape_prior: str = "population"  # the shape prior fitted under (goatlab.model.pca.ShapePrior.name)
 
     def extra_quality(self) -> dict:
         """What this kind of fit adds to ``fit.json``'s quality besides the flag, reasons and stages."""
@@ -45,7 +46,8 @@ class ModelFit:
         """The ``fit.json`` content; a summary of each stage's run goes under ``quality["stages"]``, the
         stages themselves with their loss histories under ``stages`` (:meth:`StageLog.to_json`)."""
         p = self.params.to_json()
-        quality = {**self.quality, **self.extra_quality(), "stages": [s.summary() for s in self.stages]}
+        quality = {**self.quality, **self.extra_quality(), "shape_prior": self.shape_prior,
+                   "stages": [s.summary() for s in self.stages]}  # fmt: skip
         return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["transl"]), p["scale"],
                          source, self.metrics, self.timings_s, self.measurements, quality,
                          [s.to_json() for s in self.stages])  # fmt: skip

@@ -336,7 +336,8 @@ class FrameFitter:
         timings["total"] = time.perf_counter() - t0
         return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),
                        stages=logs, metrics=metrics, quality=grade(metrics, FRAME_BANDS), timings_s=timings,
-                       measurements=measurements, std=std, ground=obs.ground, centroid=obs.points.mean(axis=0))  # fmt: skip
+                       measurements=measurements, std=std, ground=obs.ground, centroid=obs.points.mean(axis=0),
+                       shape_prior=self.model.shape_prior.name)  # fmt: skip
 
 
     def measurement_jacobian(self) -> np.ndarray:

@@ -177,6 +177,7 @@ def learn_shape_space(
         ),
     }
     model = dataclasses.replace(base, v_template=mean.astype(f32), shapedirs=shapedirs.astype(f32),
+                                breed_names=None, breed_mean=None, breed_cov=None,
                                 shape_std=shape_std.astype(f32), extras=extras)  # fmt: skip
     return LearnedSpace(model, ids, counts, goats, explained)
 

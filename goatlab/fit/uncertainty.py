@@ -48,7 +48,8 @@ def measurement_std(
     residual; ``dm`` the measurement Jacobian (:func:`measurement_jacobian`).
 
     Two parts in quadrature: the Laplace approximation over (betas, log scale) given the depth
-    residuals of every frame (their own RMS as the noise) and the N(0, 1) shape prior; and what
+    residuals of every frame (their own RMS as the noise) and the model's shape prior (N(0, I), or a
+    breed's covariance); and what
     the views cannot tell, the measured model error (:data:`MODEL_ERROR_MM`, or ``model_error``),
     grown in proportion to the residual past :data:`TYPICAL_CHAMFER_MM`: a goat the shape space
     cannot express leaves a larger residual, and its measures are off by more.
@@ -56,7 +57,9 @@ def measurement_std(
     k = goat.model.num_betas
     model_error = MODEL_ERROR_MM if model_error is None else model_error
     misfit = max(1.0, chamfer_mm / TYPICAL_CHAMFER_MM) if np.isfinite(chamfer_mm) else np.inf
-    info = np.diag(np.r_[np.ones(k), np.full(1, 1 / 0.05**2)])  # the prior's information
+    info = np.zeros((k + 1, k + 1))  # the prior's information: the shape's, and 5 % on the log scale
+    info[:k, :k] = goat.model.shape_prior.information(k)
+    info[k, k] = 1 / 0.05**2
     used = 0
     for params, terms in frames:
         pairs = terms.s2m

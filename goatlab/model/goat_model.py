@@ -17,6 +17,7 @@ from torch import Tensor, nn
 
 from goatlab.model import lbs as L
 from goatlab.model.model_file import ModelData, load_model
+from goatlab.model.pca import ShapePrior
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "data" / "goat_model.npz"
 
@@ -49,11 +50,15 @@ class GoatModel(nn.Module):
         data: the model arrays (see :class:`goatlab.model.model_file.ModelData`).
         dtype: float32 or float64.
         use_posedirs: apply pose blend shapes when the model file has them.
+        breed: fit with this breed's shape prior (the model file's ``breed_*`` fields; refused in one
+            line if the file has none of that name); None: the population's, N(0, I).
     """
 
-    def __init__(self, data: ModelData, dtype: torch.dtype = torch.float32, use_posedirs: bool = True) -> None:
+    def __init__(self, data: ModelData, dtype: torch.dtype = torch.float32, use_posedirs: bool = True,
+                 breed: str | None = None) -> None:  # fmt: skip
         super().__init__()
         self.data = data
+        self.shape_prior = ShapePrior.of_model(data, breed)
         self.joint_names: tuple[str, ...] = tuple(str(n) for n in data.joint_names)
         self.landmark_names: tuple[str, ...] = tuple(str(n) for n in data.landmark_names)
         self.keypoint_names: tuple[str, ...] = tuple(str(n) for n in data.keypoint_names)

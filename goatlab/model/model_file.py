@@ -5,7 +5,10 @@ Fields, N vertices, F faces, J joints, K shape components (metres, the model fra
 ``kintree_table (2,J)`` (row 0 parents, -1 for the root; row 1 joint ids), ``joint_names (J,)``,
 ``shape_std (K,)``, ``landmark_names/landmark_faces/landmark_bary``, ``keypoint_names/keypoint_faces/
 keypoint_bary`` (measurement keypoints), ``part_labels (N,)`` with ``part_names``, ``format``, and
-optionally ``posedirs (N,3,9(J-1))``. Any other array is kept in ``extras`` and written back.
+optionally ``posedirs (N,3,9(J-1))`` and the breed priors ``breed_names (B,)``, ``breed_mean (B,K)``,
+``breed_cov (B,K,K)`` (each breed's mean and covariance of the shape coefficients, in the space's own
+standard-normal units; the population prior is N(0, I)). Any other array is kept in ``extras`` and
+written back.
 
 Files are written deterministically (fixed zip timestamps), so the same model gives the same bytes,
 and atomically, keeping the previous version. Reading checks every field's kind, shape, finite
@@ -59,6 +62,9 @@ class ModelData:
     part_labels: np.ndarray  # (N,) int, index into part_names
     part_names: np.ndarray  # (Q,) str
     posedirs: np.ndarray | None = None  # (N, 3, 9 (J - 1)) float
+    breed_names: np.ndarray | None = None  # (B,) str: the breeds with a shape prior of their own
+    breed_mean: np.ndarray | None = None  # (B, K) float: each breed's mean shape coefficients
+    breed_cov: np.ndarray | None = None  # (B, K, K) float: their covariance (symmetric positive definite)
     extras: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     @property
@@ -77,6 +83,25 @@ class ModelData:
     @property
     def num_betas(self) -> int:
         return int(self.shapedirs.shape[2])
+
+    @property
+    def breeds(self) -> tuple[str, ...]:
+        """The breeds this model holds a shape prior of (empty without breed priors)."""
+        return () if self.breed_names is None else tuple(str(b) for b in self.breed_names)
+
+    def breed_prior(self, breed: str, source: str = "model") -> tuple[np.ndarray, np.ndarray]:
+        """(K,) mean and (K, K) covariance of ``breed``'s shape coefficients.
+
+        Raises:
+            GoatlabInputError: one line naming ``source``: an unknown breed (listing the known ones),
+                or a model without breed priors.
+        """
+        if not self.breeds:
+            raise GoatlabInputError(f"{source}: the model holds no breed priors (goatlab model add-breeds adds them)")
+        if breed not in self.breeds:
+            raise GoatlabInputError(f"{source}: unknown breed {breed!r}; the model knows {', '.join(self.breeds)}")
+        i = self.breeds.index(breed)
+        return self.breed_mean[i].astype(np.float64), self.breed_cov[i].astype(np.float64)
 
     def landmark_positions(self, vertices: np.ndarray) -> np.ndarray:
         """(L, 3) the annotation landmarks on a mesh (N, 3) of this model's topology."""
@@ -134,26 +159,37 @@ class ModelData:
              f"kintree_table must be (2, {j}) with joint ids 0..{j - 1} in row 1")  # fmt: skip
         if self.posedirs is not None:
             need(self.posedirs.shape == (n, 3, 9 * (j - 1)), f"posedirs must be ({n}, 3, {9 * (j - 1)})")
+        priors = [getattr(self, name) is None for name in _BREED_FIELDS]
+        need(all(priors) or not any(priors), "breed_names, breed_mean and breed_cov go together")
+        if self.breed_names is not None:
+            b, k = len(self.breed_names), self.shapedirs.shape[2]
+            need(self.breed_names.ndim == 1 and b > 0 and len(set(self.breeds)) == b, "breed_names must be (B,), unique")
+            need(self.breed_mean.shape == (b, k), f"breed_mean must be ({b}, {k})")
+            need(self.breed_cov.shape == (b, k, k), f"breed_cov must be ({b}, {k}, {k})")
+            cov = self.breed_cov.astype(np.float64)
+            need(bool(np.allclose(cov, np.swapaxes(cov, 1, 2), atol=1e-9)) and bool((np.linalg.eigvalsh(cov) > 0).all()),
+                 "breed_cov must be symmetric positive definite")  # fmt: skip
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """All fields as a flat dict of arrays, as stored in the file."""
-        out = {k.name: getattr(self, k.name) for k in dataclasses.fields(self) if k.name not in ("extras", "posedirs")}
-        if self.posedirs is not None:
-            out["posedirs"] = self.posedirs
+        out = {k.name: getattr(self, k.name) for k in dataclasses.fields(self) if k.name not in _OPTIONAL}
+        out.update({name: getattr(self, name) for name in _OPTIONAL[1:] if getattr(self, name) is not None})
         out.update(self.extras)
         out["format"] = np.array(MODEL_FORMAT)
         return out
 
 
-_REQUIRED = [f.name for f in dataclasses.fields(ModelData) if f.name not in ("posedirs", "extras")]
+_BREED_FIELDS = ("breed_names", "breed_mean", "breed_cov")
+_OPTIONAL = ("extras", "posedirs", *_BREED_FIELDS)
+_REQUIRED = [f.name for f in dataclasses.fields(ModelData) if f.name not in _OPTIONAL]
 
 # The kind of value each field holds (extras are the writer's own and only round-tripped).
 _FIELD_KINDS = {
     "v_template": "float", "shapedirs": "float", "J_regressor": "float", "weights": "float", "shape_std": "float",
-    "landmark_bary": "float", "keypoint_bary": "float", "posedirs": "float",
+    "landmark_bary": "float", "keypoint_bary": "float", "posedirs": "float", "breed_mean": "float", "breed_cov": "float",
     "f": "integer", "kintree_table": "integer", "landmark_faces": "integer", "keypoint_faces": "integer",
     "part_labels": "integer",
-    "joint_names": "text", "landmark_names": "text", "keypoint_names": "text", "part_names": "text",
+    "joint_names": "text", "landmark_names": "text", "keypoint_names": "text", "part_names": "text", "breed_names": "text",
 }  # fmt: skip
 _KIND_CODES = {"float": "f", "integer": "iu", "text": "U"}
 # The largest extent of a goat's rest mesh, metres (a kid to a big buck, with margin): a model in
@@ -218,7 +254,7 @@ def load_model(path: str | os.PathLike) -> ModelData:
     if missing:
         raise GoatlabInputError(f"{p}: goat model lacks the fields {', '.join(missing)}")
     fields = {k: arrays.pop(k) for k in _REQUIRED}
-    posedirs = arrays.pop("posedirs", None)
-    model = ModelData(**fields, posedirs=posedirs, extras=arrays)
+    optional = {name: arrays.pop(name, None) for name in _OPTIONAL[1:]}
+    model = ModelData(**fields, **optional, extras=arrays)
     model.validate(str(p))
     return model

@@ -1,12 +1,19 @@
 """The model's shape space as PCA: ``shapedirs`` whose components are scaled by their standard
 deviations, so that shape coefficients (betas) are standard normal. Used for the template
 generator's herd (``goatlab template``) and for spaces learned from registrations
-(``goatlab shape-space``).
+(``goatlab shape-space``); and the Gaussian prior of the coefficients a fit uses (:class:`ShapePrior`:
+the population's N(0, I), or a breed's from the model file).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import torch
+from torch import Tensor
+
+from goatlab.model.model_file import ModelData
 
 
 def pca_shape_space(
@@ -35,3 +42,43 @@ def pca_shape_space(
     std = np.sqrt(var[:k])
     shapedirs = (comps * std[:, None]).T.reshape(n, 3, k)
     return shapedirs, std / np.sqrt(n)
+
+
+@dataclasses.dataclass(frozen=True)
+class ShapePrior:
+    """A Gaussian prior of the shape coefficients, in the space's standard units.
+
+    The population prior is N(0, I) (``mean`` None): the space's own herd. A breed's is the breed's
+    mean and covariance (the model file's ``breed_mean``/``breed_cov``), so a fit of a lean doe is not
+    pulled to the population's barrel. Betas of fewer components than the prior's (K' <= K) use its
+    marginal over the first K'.
+    """
+
+    name: str = "population"  # "population", or "breed:<name>"
+    mean: np.ndarray | None = None  # (K,)
+    cov: np.ndarray | None = None  # (K, K), symmetric positive definite
+
+    @classmethod
+    def of_model(cls, data: ModelData, breed: str | None = None, source: str = "model") -> ShapePrior:
+        """The population prior, or ``breed``'s from ``data`` (refused in one line if unknown)."""
+        if breed is None:
+            return cls()
+        mean, cov = data.breed_prior(breed, source)
+        return cls(f"breed:{breed}", mean, cov)
+
+    def centre(self, k: int) -> np.ndarray:
+        """(k,) the prior's mean of the first ``k`` coefficients."""
+        return np.zeros(k) if self.mean is None else self.mean[:k].copy()
+
+    def information(self, k: int) -> np.ndarray:
+        """(k, k) the inverse covariance of the first ``k`` coefficients."""
+        return np.eye(k) if self.cov is None else np.linalg.inv(self.cov[:k, :k])
+
+    def loss(self, betas: Tensor) -> Tensor:
+        """Mahalanobis norm of shape coefficients (B, K') under the prior, mean over B."""
+        if self.mean is None:
+            return (betas**2).sum(dim=1).mean()
+        k = betas.shape[1]
+        d = betas - torch.as_tensor(self.mean[:k], dtype=betas.dtype)
+        precision = torch.as_tensor(self.information(k), dtype=betas.dtype)
+        return torch.einsum("bi,ij,bj->b", d, precision, d).mean()

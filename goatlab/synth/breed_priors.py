@@ -1,0 +1,63 @@
+"""Breed priors: each breed's mean and covariance of the shape coefficients in a model's space, from
+does drawn of its body plan (:mod:`goatlab.synth.breeds`), stored in the model file's ``breed_*``
+fields so that ``--breed NAME`` fits a doe with her breed's prior instead of the population's.
+
+Each doe's rest surface (metres, on the model's topology, standing on the floor as the template does)
+is projected into the space by least squares, as the space itself was built (a PCA of unscaled rest
+surfaces: its first components carry the herd's size, so a kid lies at negative first betas). A free
+scale in that projection is not used: the space's size components and a scale say nearly the same,
+and the projection would trade one for the other (in-family does came out with a first beta of sd
+2.5 instead of 1). The covariance is the does' sample covariance plus :data:`COV_FLOOR` on the diagonal: a
+direction the drawn does did not vary in still keeps some freedom, and the matrix stays positive
+definite with few does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from goatlab.fit.shape_space import project_betas
+from goatlab.model.model_file import ModelData
+from goatlab.synth.breeds import BREEDS, sample_breed_herd
+from goatlab.synth.herd import rest_mesh, template_correspondence
+from goatlab.template.build import TemplateConfig, build_template
+
+COV_FLOOR = 0.1  # added to each variance (standard units: the population's is 1)
+GOATS_PER_BREED = 16  # about 1.3 s a doe on one core (the morph and the contact resolution)
+
+
+def breed_betas(model: ModelData, breed: str, goats: int, seed: int) -> np.ndarray:
+    """(G, K) the betas of ``goats`` does of ``breed`` drawn with ``seed``."""
+    rng = np.random.default_rng(seed)
+    corr = template_correspondence(model)
+    herd = sample_breed_herd(BREEDS[breed], goats, rng, model)
+    return project_betas(model, np.stack([rest_mesh(goat, model, corr) for goat in herd]))
+
+
+def with_breed_priors(
+    model: ModelData, breeds: Sequence[str] = tuple(BREEDS), goats: int = GOATS_PER_BREED, seed: int = 0
+) -> ModelData:
+    """A copy of ``model`` holding a shape prior for each of ``breeds`` (``goats`` does each, at least 2).
+
+    Raises:
+        ValueError: an unknown breed, or fewer than 2 does.
+    """
+    unknown = [b for b in breeds if b not in BREEDS]
+    if unknown or goats < 2:
+        raise ValueError(f"breeds must be of {', '.join(BREEDS)} (got {unknown}) and goats at least 2")
+    means, covs = [], []
+    for i, breed in enumerate(breeds):
+        betas = breed_betas(model, breed, goats, seed + i)
+        means.append(betas.mean(axis=0))
+        covs.append(np.cov(betas, rowvar=False) + COV_FLOOR * np.eye(model.num_betas))
+    return dataclasses.replace(model, breed_names=np.array(list(breeds)), breed_mean=np.array(means),
+                               breed_cov=np.array(covs), extras=dict(model.extras))  # fmt: skip
+
+
+def shipped_model(config: TemplateConfig) -> ModelData:
+    """What ``goatlab template`` writes: the template built from ``config`` with the priors of every
+    breed (:data:`GOATS_PER_BREED` does each, seeds from ``config.seed``)."""
+    return with_breed_priors(build_template(config), seed=config.seed)

@@ -1,5 +1,12 @@
-"""The parametric goat model: skeleton names, pure LBS functions, the model class and its file
-(the names are imported on first use: :mod:`goatlab.lazy`)."""
+"""The parametric goat model (the names are imported on first use: :mod:`goatlab.lazy`).
+
+- :mod:`goatlab.model.skeleton`: joint, landmark and part names and the rig's topology;
+- :mod:`goatlab.model.lbs`: pure, batched torch functions (shape blend, Rodrigues, skinning);
+- :mod:`goatlab.model.goat_model`: :class:`GoatModel`, the ``nn.Module`` with its named output;
+- :mod:`goatlab.model.model_file`: :class:`ModelData` and the ``.npz`` model file (breed priors included);
+- :mod:`goatlab.model.pca`: the PCA shape space and the shape prior of a fit (population or breed);
+- :mod:`goatlab.model.gltf`: skinned glTF export and import; :mod:`goatlab.model.poses`: example poses.
+"""
 
 from goatlab.lazy import lazy_names
 

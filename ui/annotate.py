@@ -43,7 +43,7 @@ from goatlab.annotate.lock import default_holder
 from goatlab.annotate.scan import Scan, load_scan
 from goatlab.annotate.session import Proposer
 from goatlab.fit.assist import model_proposer
-from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
 from goatlab.ui.annotate_panel import ReferencePictures
 from goatlab.ui.annotate_view import AnnotatorView
 from goatlab.ui.common import check_port, guarded, serve_forever, start_server
@@ -146,6 +146,7 @@ def main(
     statuses = list_scans(data, holder if own_sets else None)  # a folder without scans, a bad annotator name
     first = next((s for s in statuses if not s.done), statuses[0])
     load_scan(first.scan, units)  # a file that is not a scan
+    load_model(model)  # not a model file (the reference pictures and proposals come from it)
     torch.set_num_threads(1)  # assisted proposals on one core; the other draws and serves
     server = start_server(host, port, "goatlab annotate")
     AnnotateApp(server, Path(data), holder, units, Path(model), hotkeys=keys, own_sets=own_sets,

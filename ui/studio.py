@@ -39,12 +39,25 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmark_formats import read_landmark_file
 from goatlab.io.landmarks import LandmarkSet
 from goatlab.io.meshes import load_scan
-from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
+from goatlab.io.paths import check_output_folder
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
 from goatlab.ui.common import guarded, report, serve_forever, start_server
 from goatlab.ui.studio_fit import VIEWS, FitDrawing
 from goatlab.ui.studio_panel import StudioPanel
 from goatlab.ui.studio_register import Fitted, Registering
 from goatlab.ui.studio_space import ShapeSpaceView
+
+
+def annotated_scans(dataset: Path) -> list[ScanEntry]:
+    """The dataset's scans that have landmarks (what the studio can register).
+
+    Raises:
+        GoatlabInputError: naming ``dataset``: not a folder of scans, or no scan with landmarks.
+    """
+    entries = [e for e in discover_scans(dataset) if e.landmarks is not None]
+    if not entries:
+        raise GoatlabInputError(f"{dataset}: no scan has a landmark file (<stem>.landmarks.json) beside it")
+    return entries
 
 
 class StudioApp:
@@ -62,9 +75,7 @@ class StudioApp:
     def __init__(self, server: viser.ViserServer, dataset: Path, model_path: Path, fits_dir: Path,
                  stages: tuple[Stage, ...] = REGISTRATION_STAGES) -> None:  # fmt: skip
         self.server, self.model_path, self.fits_dir = server, model_path, fits_dir
-        self.entries = [e for e in discover_scans(dataset) if e.landmarks is not None]
-        if not self.entries:
-            raise GoatlabInputError(f"{dataset}: no scan has a landmark file (<stem>.landmarks.json) beside it")
+        self.entries = annotated_scans(dataset)
         self.model = GoatModel.load(model_path)
         self.stages = list(stages)
         self.scan: Scan | None = None
@@ -220,7 +231,10 @@ def main(
     torch.set_num_threads(1)  # the registration on one core; the other draws and serves
     data = Path(dataset)
     fits_dir = Path(fits) if fits is not None else data.resolve().parent / "fits"
-    discover_scans(data)  # a folder without scans is refused here, not in the browser
+    # Every path the app would trip over is refused here, in one line, before serving.
+    annotated_scans(data)  # not a folder, no scans, none with landmarks
+    load_model(model)  # not a model file
+    check_output_folder(fits_dir)  # a file, or a folder that cannot be made or written
     server = start_server(host, port, "goatlab studio")
     try:
         StudioApp(server, data, Path(model), fits_dir)

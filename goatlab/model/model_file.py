@@ -201,7 +201,7 @@ def load_model(path: str | os.PathLike) -> ModelData:
     """Read a model file; raise :class:`GoatlabInputError` for a missing, foreign or broken file."""
     p = Path(path)
     if not p.is_file():
-        raise GoatlabInputError(f"{p}: model file not found")
+        raise GoatlabInputError(f"{p}: {'a folder, not a model file' if p.is_dir() else 'model file not found'}")
     try:
         loaded = np.load(p, allow_pickle=False)
         if not isinstance(loaded, np.lib.npyio.NpzFile):

@@ -5,7 +5,9 @@ joint (or pick it in the list) to see its skinning weights as a heat map on the 
 to move it with the transform gizmo's arrows, or bend it with its rings; pose sliders bend it too,
 shape sliders change the goat (the shape components, +-3 standard deviations). "Mirror" copies the
 selected joint's bend and place to its other side (``elbow_l`` <-> ``elbow_r``, across the goat's
-midline); "Undo" takes back the last change (bend, shape, move, mirror, rebind). "Rebind" recomputes the
+midline); "Undo" takes back the last change (bend, shape, move, mirror, rebind), "Redo" makes it again
+(until a new change is made). An error line (a joint moved outside the body) stays until the next change
+succeeds. "Rebind" recomputes the
 joint regressor and skinning weights for the moved joints, "Save model" writes a new versioned file
 beside the model (``goat_model.v2.npz``, ...; the file in use is never overwritten). The rigging is
 ``goatlab.template.rebind``; this file only wires widgets to it.
@@ -29,7 +31,9 @@ from scipy.spatial.transform import Rotation
 from goatlab import tolerances as tol
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model
-from goatlab.template.rebind import moved_joints, rebind, rest_joints, rest_position, save_versioned, template_mesh
+from goatlab.template.rebind import (  # fmt: skip
+    EditHistory, moved_joints, rebind, rest_joints, rest_position, save_versioned, template_mesh,
+)
 from goatlab.ui.common import (  # fmt: skip
     colored_mesh_glb, guarded, heat_colors, look_at_box, notify, report, serve_forever, start_server,
 )
@@ -47,7 +51,7 @@ MIRROR = np.array([1.0, -1.0, 1.0])  # across the goat's midline (the XZ plane: 
 
 @dataclasses.dataclass(frozen=True)
 class _Edit:
-    """What an undo restores: the rig's state before a change."""
+    """What an undo or redo restores: the rig's state before or after a change."""
 
     model: ModelData
     joints: np.ndarray
@@ -97,7 +101,7 @@ class RigApp:
         self.selected = self.names.index(selected)
         self._lock = threading.RLock()
         self._syncing = False
-        self._undo: list[_Edit] = []
+        self.history: EditHistory[_Edit] = EditHistory(UNDO_STEPS)
         safe = guarded(self.error)
 
         gui = server.gui
@@ -106,7 +110,7 @@ class RigApp:
             joint_info = gui.add_markdown("")
             pose = [gui.add_slider(f"Bend {axis} (deg)", -POSE_LIMIT_DEG, POSE_LIMIT_DEG, 1.0, 0.0) for axis in "XYZ"]
             reset_pose = gui.add_button("Rest pose (all joints)")
-            edits = gui.add_button_group("Edit", ("Mirror", "Undo"))
+            edits = gui.add_button_group("Edit", ("Mirror", "Undo", "Redo"))
         with gui.add_folder("Shape", expand_by_default=False):
             shape = [
                 gui.add_slider(f"Shape {k + 1}", -SHAPE_LIMIT, SHAPE_LIMIT, 0.1, 0.0) for k in range(len(self.betas))
@@ -126,7 +130,7 @@ class RigApp:
         for slider in shape:
             slider.on_update(safe(lambda _: self._from_gui(self._shape_from_sliders)))
         reset_pose.on_click(safe(lambda _: self.set_pose(np.zeros_like(self.pose))))
-        edits.on_click(safe(lambda event: self.mirror() if event.target.value == "Mirror" else self.undo()))
+        edits.on_click(safe(lambda event: {"Mirror": self.mirror, "Undo": self.undo, "Redo": self.redo}[event.target.value]()))
         mean_shape.on_click(safe(lambda _: self.set_betas(np.zeros_like(self.betas))))
         heat.on_update(safe(lambda _: self._from_gui(self.redraw)))
         rebind_button.on_click(safe(lambda _: self.rebind()))
@@ -183,18 +187,29 @@ class RigApp:
     def _shape_from_sliders(self) -> None:
         self.set_betas(np.array([s.value for s in self.gui.shape]))
 
+    def _state(self) -> _Edit:
+        return _Edit(self.model, self.joints.copy(), self.preview, self.pose.copy(), self.betas.copy())
+
     def _remember(self) -> None:
-        """Keep the state before a change, for :meth:`undo`."""
-        self._undo.append(_Edit(self.model, self.joints.copy(), self.preview, self.pose.copy(), self.betas.copy()))
-        del self._undo[:-UNDO_STEPS]
+        """A change succeeds: keep the state before it, for :meth:`undo` (what could be redone is
+        gone), and clear the messages line (an earlier error is over)."""
+        self.history.record(self._state())
+        self.gui.messages.content = ""
 
     def undo(self) -> bool:
         """Take back the last change; whether there was one."""
+        return self._restore("undo", self.history.undo)
+
+    def redo(self) -> bool:
+        """Make the last change taken back again; whether there was one."""
+        return self._restore("redo", self.history.redo)
+
+    def _restore(self, what: str, trade: Callable[[_Edit], _Edit | None]) -> bool:
         with self._lock:
-            if not self._undo:
-                self.gui.messages.content = "Nothing to undo."
+            edit = trade(self._state())
+            if edit is None:
+                self.gui.messages.content = f"Nothing to {what}."
                 return False
-            edit = self._undo.pop()
             self.model, self.joints, self.preview = edit.model, edit.joints, edit.preview
             self.pose, self.betas = edit.pose, edit.betas
             self.goat = GoatModel(self.preview, dtype=torch.float64)
@@ -204,7 +219,8 @@ class RigApp:
             self._syncing = False
             self._show_selection()
             self.update()
-            self.gui.messages.content = f"Undone ({len(self._undo)} more to undo)."
+            undo, redo = self.history.counts
+            self.gui.messages.content = f"{'Undone' if what == 'undo' else 'Redone'} ({undo} to undo, {redo} to redo)."
             return True
 
     def mirror(self) -> str:

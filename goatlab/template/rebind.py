@@ -1,4 +1,5 @@
-"""Rebinding the rig after its rest joints were moved (the rig editor's library), and versioned saving.
+"""Rebinding the rig after its rest joints were moved (the rig editor's library), its undo and redo
+(:class:`EditHistory`), and versioned saving.
 
 Moving a joint changes two things of a model file:
 
@@ -30,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
+from typing import Generic, TypeVar
 
 import numpy as np
 import trimesh
@@ -45,6 +47,8 @@ from goatlab.template.rig import _heat_operator as heat_operator  # the template
 REGRESSOR_TOLERANCE = 1e-3
 # Smallest weight shift that counts: rows of vertices whose weights would move less stay as they were.
 WEIGHT_CHANGE_FLOOR = 1e-3
+
+State = TypeVar("State")
 
 
 def rest_joints(model: ModelData) -> np.ndarray:
@@ -253,3 +257,40 @@ def save_versioned(model: ModelData, in_use: str | os.PathLike) -> Path:
     """Save ``model`` beside the model file ``in_use`` under :func:`next_version_path`; the file in use
     is never overwritten."""
     return save_model(model, next_version_path(in_use))
+
+
+class EditHistory(Generic[State]):
+    """An editor's undo and redo, as editors have them: each edit records the state before it
+    (:meth:`record`), which clears what could be redone; :meth:`undo` and :meth:`redo` trade the
+    state shown for the one before or after it. At most ``steps`` edits are kept to undo."""
+
+    def __init__(self, steps: int) -> None:
+        self.steps = steps
+        self._undo: list[State] = []
+        self._redo: list[State] = []
+
+    def record(self, before: State) -> None:
+        """An edit is being made; ``before`` is the state it changes."""
+        self._undo.append(before)
+        del self._undo[: -self.steps]
+        self._redo.clear()
+
+    def undo(self, now: State) -> State | None:
+        """The state before the last edit (``now`` kept for :meth:`redo`); None with nothing to undo."""
+        return self._trade(self._undo, self._redo, now)
+
+    def redo(self, now: State) -> State | None:
+        """The state the last undo took back (``now`` kept to undo); None with nothing to redo."""
+        return self._trade(self._redo, self._undo, now)
+
+    @staticmethod
+    def _trade(source: list[State], target: list[State], now: State) -> State | None:
+        if not source:
+            return None
+        target.append(now)
+        return source.pop()
+
+    @property
+    def counts(self) -> tuple[int, int]:
+        """(edits that can be undone, edits that can be redone)."""
+        return len(self._undo), len(self._redo)

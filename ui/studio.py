@@ -31,18 +31,18 @@ import tyro
 import viser
 
 from goatlab.fit.batch import ScanEntry, discover_scans
-from goatlab.fit.fit_dir import FitSource, find_fit_dirs
+from goatlab.fit.fit_dir import POSED_PLY, FitSource, find_fit_dirs, read_fit_dir
 from goatlab.fit.register import Scan
 from goatlab.fit.shape_space import LearnedSpace
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmark_formats import read_landmark_file
 from goatlab.io.landmarks import LandmarkSet
-from goatlab.io.meshes import load_scan
+from goatlab.io.meshes import load_mesh, load_scan
 from goatlab.io.paths import check_output_folder
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
 from goatlab.ui.common import guarded, report, serve_forever, start_server
-from goatlab.ui.studio_fit import VIEWS, FitDrawing
+from goatlab.ui.studio_fit import VIEWS, FitDrawing, fit_report
 from goatlab.ui.studio_panel import StudioPanel
 from goatlab.ui.studio_register import Fitted, Registering
 from goatlab.ui.studio_space import ShapeSpaceView
@@ -68,7 +68,9 @@ class StudioApp:
     Attributes:
         stages: the registration stages as edited in the panel.
         scan: the scan loaded (None before one is).
-        fitted: the last finished registration (None while none is).
+        fitted: the finished registration shown (None while none is).
+        finished: the last finished registration of each scan (by its resolved path): shown again
+            when the scan is loaded again or a registration of it is stopped.
         space: the shape space last built from the accepted fits.
     """
 
@@ -80,6 +82,7 @@ class StudioApp:
         self.stages = list(stages)
         self.scan: Scan | None = None
         self.fitted: Fitted | None = None
+        self.finished: dict[Path, Fitted] = {}
         self.space: LearnedSpace | None = None
         self.syncing = False  # the app sets a widget: its callback does nothing
         self.safe = guarded(self.error)
@@ -130,10 +133,12 @@ class StudioApp:
         self.load()
 
     def load(self) -> None:
-        """Load and show the scan file and landmarks of the file fields (a bad file changes nothing)."""
+        """Load and show the scan file and landmarks of the file fields (a bad file changes nothing),
+        with the fit the scan has (:meth:`show_known`)."""
         if self.running:
             raise GoatlabInputError("a registration is running: wait for it or press Stop")
-        self.load_files()
+        scan, _ = self.load_files()
+        self.show_known(Path(scan.source))
 
     def load_files(self) -> tuple[Scan, LandmarkSet]:
         """Read the file fields' scan and landmarks and show them (no goat, Accept off)."""
@@ -147,6 +152,42 @@ class StudioApp:
         self.gui.result.content = f"Loaded {path} ({len(scan.points)} points, {len(landmarks)} landmarks placed)."
         self.drawing.show_view(VIEWS[0])
         return scan, landmark_set
+
+    def show_finished(self, fitted: Fitted) -> None:
+        """Show a finished registration: its heat map (the scan's points hidden), its quality lines
+        and measurement table; Accept on."""
+        self.fitted = self.finished[fitted.scan_path.resolve()] = fitted
+        reg = fitted.registration
+        with self.server.atomic():
+            self.gui.show_scan.value = False  # the heat map shows
+            self.drawing.show_fit()
+            self.gui.result.content = fit_report(reg.metrics, reg.quality, reg.measurements, fitted.errors_mm)
+            self.gui.accept.disabled = False
+
+    def show_known(self, scan_path: Path) -> str | None:
+        """Show the fit the scan has: its last finished registration (:attr:`finished`), else the fit
+        accepted for it (its posed mesh, quality lines and measurements read from its folder), else no
+        goat. Returns which: "finished", "accepted" or None."""
+        fitted = self.finished.get(scan_path.resolve())
+        if fitted is not None:
+            self.show_finished(fitted)
+            return "finished"
+        self.fitted = None
+        self.gui.accept.disabled = True
+        folder = self.fit_dir(self.entry_of(scan_path), scan_path)
+        if not (folder / POSED_PLY).is_file():
+            self.drawing.clear_goat()
+            return None
+        mesh = load_mesh(folder / POSED_PLY, "m")
+        try:
+            fit = read_fit_dir(folder)
+            figures = fit_report(fit.metrics, fit.quality, fit.measurements)
+        except GoatlabInputError as e:  # the mesh without its fit.json: shown, its figures unknown
+            figures = f"its figures are unknown: {e}"
+        with self.server.atomic():
+            self.drawing.show_accepted(mesh.vertices, mesh.faces)
+            self.gui.result.content = f"**Accepted** ({folder})  \n{figures}"
+        return "accepted"
 
     def accept(self) -> Path:
         """Write the finished fit's folder under the fits folder (an earlier one kept as ``*.prev.*``)."""

@@ -4,15 +4,17 @@ shape space) shows, the browsers' cameras aimed at it."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import viser
 
 from goatlab.fit.quality import REGISTRATION_BANDS
 from goatlab.fit.register import Scan
+from goatlab.measure.measurements import Measurements
 from goatlab.ui.common import SCAN_COLOR, colored_mesh_glb, look_at_box
-from goatlab.ui.overlays import color_bar_legend, error_colors, padded_box
+from goatlab.ui.overlays import color_bar_legend, error_colors, measurement_table, padded_box
 
 if TYPE_CHECKING:
     from goatlab.ui.studio import StudioApp
@@ -23,6 +25,23 @@ SCAN_POINTS = 60_000  # scan points drawn at most
 POINT_SIZE = 0.004  # metres
 HEAT_TOP_MM = REGISTRATION_BANDS["chamfer"].failed  # red from the chamfer at which a registration fails
 VIEWS = ("Scan and fit", "Shape space")
+
+
+def fit_report(metrics: Mapping[str, float], quality: Mapping[str, Any], measurements: Measurements | None,
+               errors_mm: np.ndarray | None = None) -> str:  # fmt: skip
+    """Markdown of a fit shown: its quality flag and reasons, its metrics (mm), each vertex's error
+    (``errors_mm`` (N,), when known) and its measurements (cm)."""
+    reasons = "; ".join(quality.get("reasons", ()))
+    m = metrics
+    truth = f", against the truth {m['gt_chamfer']:.2f} mm" if "gt_chamfer" in m else ""
+    text = (
+        f"**Quality: {quality.get('flag', 'not graded')}**" + (f" ({reasons})" if reasons else "") + "  \n"
+        f"chamfer {m['chamfer']:.2f} mm (scan to fit {m['scan_to_mesh']:.2f}, fit to scan "
+        f"{m['mesh_to_scan']:.2f}), landmarks {m['landmark_rms']:.1f} mm RMS{truth}"
+    )
+    if errors_mm is not None:
+        text += f"  \nvertex error: median {np.median(errors_mm):.1f} mm, 95 % under {np.percentile(errors_mm, 95):.1f} mm"
+    return text + ("" if measurements is None else "\n\n" + measurement_table({"rest pose": measurements.as_dict()}))
 
 
 class FitDrawing:
@@ -65,6 +84,7 @@ class FitDrawing:
 
     def show_accepted(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         """A fit accepted before (its posed mesh read from its folder), see-through on the scan."""
+        self._fit_mesh = None
         self.app.server.scene.add_mesh_simple("/fitting/goat", np.asarray(vertices, np.float32), faces,
                                               color=FIT_COLOR, opacity=0.8)  # fmt: skip
 

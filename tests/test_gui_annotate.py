@@ -1,6 +1,7 @@
 """The annotate app in headless chromium (WebGL in software; ``tests/browser.py``), as an annotator
 uses it: it opens straight into the first unfinished scan, framed beside the panel; a click into a
-hole of the scan at a leg saves nothing behind the surface; a click sends the new marker and
+hole of the scan at a leg saves nothing behind the surface and says its snap distance in a
+notification in sight (it was only in the panel's last line, below the fold); a click sends the new marker and
 nothing else that is large; a whole scan is done with hotkeys alone; a plain drag on a marker
 never moves it (a shift-drag does, along the surface); two annotators on one scan keep their own
 sets. Waits are on the app's state, never on time. Skipped, saying why, without a browser."""
@@ -144,6 +145,13 @@ def test_opens_the_first_unfinished_scan_framed_and_a_hole_click_at_a_leg_saves_
     assert (behind - saved.position) @ d > 0.02 and saved.source == "clicked"
     assert session.scan.closest_points(saved.position[None])[1][0] < 1e-3
     wait_for(lambda: "snapped" in view.gui.messages.content, 30, "the snap to be reported")
+    # ... and shown as a notification, in sight (the panel's last line is below the fold at 1280 x 800).
+    box = page.wait_for_function("""() => {
+        const e = [...document.querySelectorAll("div, p, span")].find(
+            e => e.children.length === 0 && /^Snapped \\d+ mm$/.test(e.textContent.trim()));
+        return e ? e.getBoundingClientRect().toJSON() : null;
+    }""", timeout=30_000).json_value()  # where it is as it shows (it closes itself after a few seconds)
+    assert 0 <= box["y"] and box["y"] + box["height"] <= HEIGHT and 0 <= box["x"] <= WIDTH
     # What the click sent: the one new marker and its name, a few panel rows and texts; not the scan.
     wait_for(lambda: any(m[:2] == ("IcosphereMessage", "/landmarks/nose") for m in sent.log), 20,
              "the marker to be sent")  # fmt: skip

@@ -17,6 +17,7 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.io.slicer_markups import MRK_SUFFIX
 from goatlab.model.skeleton import LANDMARK_NAMES
 from goatlab.ui.annotate_panel import NO_OTHER
+from goatlab.ui.common import notify
 
 if TYPE_CHECKING:
     from goatlab.ui.annotate_view import AnnotatorView
@@ -61,6 +62,9 @@ class Editing:
             view.gui.messages.content = f"Placed {placement.name}" + (
                 f", snapped {snap * 1000:.0f} mm onto the surface round a hole in the scan." if snap else "."
             )
+            if snap:  # said where the annotator looks too, not only in the panel's last line
+                notify(view.client, f"Snapped {snap * 1000:.0f} mm",
+                       f"{placement.name}: the click fell into a hole of the scan; placed on the surface round it.")
 
     def drag(self, event: viser.SceneNodeDragEvent, name: str) -> None:
         """Shift-drag of a marker: it slides along the surface under the cursor; saved at release."""

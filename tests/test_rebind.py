@@ -15,6 +15,7 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model
 from goatlab.model.skeleton import JOINT_INDEX
 from goatlab.template.rebind import (
+    EditHistory,
     max_influences,
     moved_joints,
     rebind,
@@ -116,3 +117,15 @@ def test_versioned_saving_never_overwrites_the_model_in_use(tmp_path, raised_elb
     assert hashlib.sha256(model.read_bytes()).hexdigest() == digest
     again = load_model(first)
     assert np.array_equal(again.weights, rebound.weights) and np.array_equal(again.J_regressor, rebound.J_regressor)
+
+
+def test_edit_history_undoes_and_redoes_and_a_new_edit_clears_the_redo() -> None:
+    h: EditHistory[int] = EditHistory(steps=2)
+    assert h.undo(0) is None and h.redo(0) is None  # nothing yet
+    for before in (1, 2, 3):  # three edits: 1 -> 2 -> 3 -> 4; two kept
+        h.record(before)
+    assert h.counts == (2, 0)
+    assert h.undo(4) == 3 and h.undo(3) == 2 and h.undo(2) is None  # the oldest edit fell off
+    assert h.redo(2) == 3 and h.counts == (1, 1)
+    h.record(3)  # a new edit after an undo: what was undone cannot come back
+    assert h.counts == (2, 0) and h.redo(5) is None

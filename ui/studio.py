@@ -5,7 +5,9 @@ Pick a scan that has landmarks; "Register" runs the registration stages
 in a background thread, the goat updating on the scan as it fits (:func:`goatlab.fit.register.register_scan`),
 and plots the loss of every iteration when it is done (:func:`goatlab.fit.optimise.loss_curve`).
 The finished fit shows each vertex's distance to the scan as a blue-to-red heat map with its colour
-bar, its metrics and measurements; "Accept" writes its fit folder to ``FITS/<goat>/<frame>`` (a fit
+bar, its metrics and measurements. The figures go with the fit shown: "Stop" (the stages' line then
+says where it stopped) and loading the scan again bring back its last finished fit, else the fit
+accepted for it, each with its quality lines and measurement table. "Accept" writes its fit folder to ``FITS/<goat>/<frame>`` (a fit
 accepted before is kept as ``*.prev.*``), its ``fit.json`` recording the stages as edited and their
 losses. "Build" learns a shape space from the accepted fits (:mod:`goatlab.fit.shape_space`; two
 goats at least), plots its explained variance, and lets

@@ -5,7 +5,9 @@ Pick a scan that has landmarks; "Register" runs the registration stages
 in a background thread, the goat updating on the scan as it fits (:func:`goatlab.fit.register.register_scan`),
 and plots the loss of every iteration when it is done (:func:`goatlab.fit.optimise.loss_curve`).
 The finished fit shows each vertex's distance to the scan as a blue-to-red heat map with its colour
-bar, its metrics and measurements; "Accept" writes its fit folder to ``FITS/<goat>/<frame>`` (a fit
+bar, its metrics and measurements. The figures go with the fit shown: "Stop" (the stages' line then
+says where it stopped) and loading the scan again bring back its last finished fit, else the fit
+accepted for it, each with its quality lines and measurement table. "Accept" writes its fit folder to ``FITS/<goat>/<frame>`` (a fit
 accepted before is kept as ``*.prev.*``), its ``fit.json`` recording the stages as edited and their
 losses. "Build" learns a shape space from the accepted fits (:mod:`goatlab.fit.shape_space`; two
 goats at least), plots its explained variance, and lets
@@ -31,20 +33,33 @@ import tyro
 import viser
 
 from goatlab.fit.batch import ScanEntry, discover_scans
-from goatlab.fit.fit_dir import FitSource, find_fit_dirs
+from goatlab.fit.fit_dir import POSED_PLY, FitSource, find_fit_dirs, read_fit_dir
 from goatlab.fit.register import Scan
 from goatlab.fit.shape_space import LearnedSpace
 from goatlab.fit.stages import REGISTRATION_STAGES, Stage
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmark_formats import read_landmark_file
 from goatlab.io.landmarks import LandmarkSet
-from goatlab.io.meshes import load_scan
-from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
+from goatlab.io.meshes import load_mesh, load_scan
+from goatlab.io.paths import check_output_folder
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
 from goatlab.ui.common import guarded, report, serve_forever, start_server
-from goatlab.ui.studio_fit import VIEWS, FitDrawing
+from goatlab.ui.studio_fit import VIEWS, FitDrawing, fit_report
 from goatlab.ui.studio_panel import StudioPanel
 from goatlab.ui.studio_register import Fitted, Registering
 from goatlab.ui.studio_space import ShapeSpaceView
+
+
+def annotated_scans(dataset: Path) -> list[ScanEntry]:
+    """The dataset's scans that have landmarks (what the studio can register).
+
+    Raises:
+        GoatlabInputError: naming ``dataset``: not a folder of scans, or no scan with landmarks.
+    """
+    entries = [e for e in discover_scans(dataset) if e.landmarks is not None]
+    if not entries:
+        raise GoatlabInputError(f"{dataset}: no scan has a landmark file (<stem>.landmarks.json) beside it")
+    return entries
 
 
 class StudioApp:
@@ -55,20 +70,21 @@ class StudioApp:
     Attributes:
         stages: the registration stages as edited in the panel.
         scan: the scan loaded (None before one is).
-        fitted: the last finished registration (None while none is).
+        fitted: the finished registration shown (None while none is).
+        finished: the last finished registration of each scan (by its resolved path): shown again
+            when the scan is loaded again or a registration of it is stopped.
         space: the shape space last built from the accepted fits.
     """
 
     def __init__(self, server: viser.ViserServer, dataset: Path, model_path: Path, fits_dir: Path,
                  stages: tuple[Stage, ...] = REGISTRATION_STAGES) -> None:  # fmt: skip
         self.server, self.model_path, self.fits_dir = server, model_path, fits_dir
-        self.entries = [e for e in discover_scans(dataset) if e.landmarks is not None]
-        if not self.entries:
-            raise GoatlabInputError(f"{dataset}: no scan has a landmark file (<stem>.landmarks.json) beside it")
+        self.entries = annotated_scans(dataset)
         self.model = GoatModel.load(model_path)
         self.stages = list(stages)
         self.scan: Scan | None = None
         self.fitted: Fitted | None = None
+        self.finished: dict[Path, Fitted] = {}
         self.space: LearnedSpace | None = None
         self.syncing = False  # the app sets a widget: its callback does nothing
         self.safe = guarded(self.error)
@@ -119,10 +135,12 @@ class StudioApp:
         self.load()
 
     def load(self) -> None:
-        """Load and show the scan file and landmarks of the file fields (a bad file changes nothing)."""
+        """Load and show the scan file and landmarks of the file fields (a bad file changes nothing),
+        with the fit the scan has (:meth:`show_known`)."""
         if self.running:
             raise GoatlabInputError("a registration is running: wait for it or press Stop")
-        self.load_files()
+        scan, _ = self.load_files()
+        self.show_known(Path(scan.source))
 
     def load_files(self) -> tuple[Scan, LandmarkSet]:
         """Read the file fields' scan and landmarks and show them (no goat, Accept off)."""
@@ -136,6 +154,42 @@ class StudioApp:
         self.gui.result.content = f"Loaded {path} ({len(scan.points)} points, {len(landmarks)} landmarks placed)."
         self.drawing.show_view(VIEWS[0])
         return scan, landmark_set
+
+    def show_finished(self, fitted: Fitted) -> None:
+        """Show a finished registration: its heat map (the scan's points hidden), its quality lines
+        and measurement table; Accept on."""
+        self.fitted = self.finished[fitted.scan_path.resolve()] = fitted
+        reg = fitted.registration
+        with self.server.atomic():
+            self.gui.show_scan.value = False  # the heat map shows
+            self.drawing.show_fit()
+            self.gui.result.content = fit_report(reg.metrics, reg.quality, reg.measurements, fitted.errors_mm)
+            self.gui.accept.disabled = False
+
+    def show_known(self, scan_path: Path) -> str | None:
+        """Show the fit the scan has: its last finished registration (:attr:`finished`), else the fit
+        accepted for it (its posed mesh, quality lines and measurements read from its folder), else no
+        goat. Returns which: "finished", "accepted" or None."""
+        fitted = self.finished.get(scan_path.resolve())
+        if fitted is not None:
+            self.show_finished(fitted)
+            return "finished"
+        self.fitted = None
+        self.gui.accept.disabled = True
+        folder = self.fit_dir(self.entry_of(scan_path), scan_path)
+        if not (folder / POSED_PLY).is_file():
+            self.drawing.clear_goat()
+            return None
+        mesh = load_mesh(folder / POSED_PLY, "m")
+        try:
+            fit = read_fit_dir(folder)
+            figures = fit_report(fit.metrics, fit.quality, fit.measurements)
+        except GoatlabInputError as e:  # the mesh without its fit.json: shown, its figures unknown
+            figures = f"its figures are unknown: {e}"
+        with self.server.atomic():
+            self.drawing.show_accepted(mesh.vertices, mesh.faces)
+            self.gui.result.content = f"**Accepted** ({folder})  \n{figures}"
+        return "accepted"
 
     def accept(self) -> Path:
         """Write the finished fit's folder under the fits folder (an earlier one kept as ``*.prev.*``)."""
@@ -220,7 +274,10 @@ def main(
     torch.set_num_threads(1)  # the registration on one core; the other draws and serves
     data = Path(dataset)
     fits_dir = Path(fits) if fits is not None else data.resolve().parent / "fits"
-    discover_scans(data)  # a folder without scans is refused here, not in the browser
+    # Every path the app would trip over is refused here, in one line, before serving.
+    annotated_scans(data)  # not a folder, no scans, none with landmarks
+    load_model(model)  # not a model file
+    check_output_folder(fits_dir)  # a file, or a folder that cannot be made or written
     server = start_server(host, port, "goatlab studio")
     try:
         StudioApp(server, data, Path(model), fits_dir)

@@ -70,8 +70,10 @@ def test_an_unknown_breed_is_refused_in_one_line(with_breeds: ModelData, model_d
     assert not (tmp_path / "fit").exists()
     assert main(["info", "--model", str(path), "--json"]) == 0
     assert '"breeds": [\n    "moroccan",\n    "saanen_kid"\n  ]' in capsys.readouterr().out
+    bare = dataclasses.replace(model_data, breed_names=None, breed_mean=None, breed_cov=None)
     with pytest.raises(GoatlabInputError, match="no breed priors"):
-        GoatModel(model_data, breed="moroccan")
+        GoatModel(bare, breed="moroccan")
+    assert model_data.breeds == tuple(BREEDS)  # the shipped model holds every body plan's prior
 
 
 def test_a_held_out_breed_fits_closer_under_its_own_prior(with_breeds: ModelData) -> None:

@@ -35,6 +35,7 @@ draws the points, the goat and its measurements, ``live_panel`` holds the widget
 from __future__ import annotations
 
 import collections
+import itertools
 import sys
 import threading
 import time
@@ -53,7 +54,8 @@ from goatlab.fit.joint import ShapeRefiner
 from goatlab.fit.keypoints2d import Keypoints2D, keypoint_finder
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rgbd import FrameFitter
-from goatlab.fit.sequence import FrameOutcome, aggregate_measurements, fit_frames
+from goatlab.fit.sequence import (FrameOutcome, Session, aggregate_measurements, fit_frames, frame_row, session_suffix,
+                                  write_session)  # fmt: skip
 from goatlab.herd.records import HerdDB, HerdRecord
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
@@ -64,24 +66,36 @@ from goatlab.ui.live_source import Player, each_frame, source_opener
 
 
 RATE_WINDOW = 10  # fits (and frames drawn) whose times give the rates shown
-REFINE_DUTY = 0.25  # the share of the time the one shape's refiner may take (ShapeRefiner's duty)
+REFINE_DUTY = 0.25  # the share of the time a refiner thread may take (ShapeRefiner's duty; no process)
 
 
 class LiveApp:
     """The live view on a server (one shared state: every browser sees the same sequence): the
     fitting thread, wired to its parts (:class:`LivePanel`, :class:`LiveScene`, :class:`Player`).
 
+    A finite source is played over and over unless ``loop`` is False (``--once``); where it starts
+    again its first frame does not follow its last, and the tracker re-places the goat (a recovery,
+    counted in :attr:`seams`). The one shape is refined in a process of its own (``refine_process``)
+    or in a thread sharing the tracker's lock a share of the time. With ``export``, the session's
+    measurements (:meth:`session`) are written there at each new one-shape estimate and when the
+    app closes.
+
     Attributes:
         fits: the last ``window`` fits that did not fail (the running median's frames).
         outcomes: how many frames were fitted (or refused) since the last (re)start.
         last: the last frame's outcome.
+        rows: every fitted frame's row since the last (re)start (:func:`goatlab.fit.sequence.frame_row`).
+        passes: passes over the source begun since the last (re)start.
+        seams: how the frames at the loop's seams started (tracked, recovered, cold, refused).
     """
 
     def __init__(self, server: viser.ViserServer, open_frames: Callable[[], FrameSource], fitter: FrameFitter,
                  window: int = 100, playing: bool = True,
                  keypoints: Callable[[RGBDFrame], Keypoints2D] | None = None, herd: Path | None = None,
-                 drop_frames: bool = True, sensor_fps: float | None = SENSOR_FPS) -> None:  # fmt: skip
+                 drop_frames: bool = True, sensor_fps: float | None = SENSOR_FPS, loop: bool = True,
+                 export: Path | None = None, refine_process: bool = True) -> None:  # fmt: skip
         self.server, self.open_frames, self.fitter, self.keypoints = server, open_frames, fitter, keypoints
+        self.loop, self.export, self.refine_process = loop, export, refine_process
         # As a live sensor: frames arrive at sensor_fps (None: at the source's own pace, a camera's)
         # and the fit takes the newest, the others dropped (goatlab.capture.pacing); without
         # drop_frames every frame is fitted in turn.
@@ -93,10 +107,14 @@ class LiveApp:
         self.drawn: collections.deque[float] = collections.deque(maxlen=RATE_WINDOW + 1)  # when frames were drawn
         self.fits: collections.deque[RGBDFit] = collections.deque(maxlen=window)
         self.refiner = self._new_refiner()  # the sequence's one shape, refined beside the fit
-        self.outcomes = 0
+        self.outcomes = self.passes = 0
         self.starts: collections.Counter[str] = collections.Counter()  # frames tracked, recovered, fitted cold
+        self.seams: collections.Counter[str] = collections.Counter()  # the same, of the frames at a seam
+        self.rows: list[dict] = []
         self.last: FrameOutcome | None = None
+        self._at_seam = False  # the frame being fitted is the first of a later pass
         self.seconds: collections.deque[float] = collections.deque(maxlen=RATE_WINDOW)  # the last fits' times
+        self.finished: collections.deque[float] = collections.deque(maxlen=RATE_WINDOW + 1)  # when fits ended
         self._source_description = ""
         self.safe = guarded(self.error)
         self.scene = LiveScene(self)
@@ -108,8 +126,10 @@ class LiveApp:
     # ---- controls -------------------------------------------------------------------------------
 
     def _new_refiner(self) -> ShapeRefiner:
-        """The sequence's one shape, refined in a thread beside the tracking, a share of the time."""
-        return ShapeRefiner(self.fitter, background=True, on_refined=self._shape_refined, duty=REFINE_DUTY)
+        """The sequence's one shape, refined beside the tracking: in a process of its own, or in a
+        thread a share of the time."""
+        return ShapeRefiner(self.fitter, background=True, on_refined=self._shape_refined, duty=REFINE_DUTY,
+                            process=self.refine_process)  # fmt: skip
 
     def set_playing(self, playing: bool) -> None:
         self.player.set(playing=playing)
@@ -154,11 +174,28 @@ class LiveApp:
         notify(self.server, "Saved", self.gui.messages.content)
         return number
 
+    def session(self) -> Session:
+        """The session's measurements: the running estimate (the one shape with its std, or before it
+        the median of the good frames) and every frame fitted since the last (re)start."""
+        shape, fits, rows = self.refiner.shape, list(self.fits), list(self.rows)
+        if shape is not None:
+            return Session(self._source_description, "one shape", shape.measurements.as_dict(), dict(shape.std),
+                           len(shape.names), self.refiner.settled, rows)  # fmt: skip
+        if fits:
+            agg = aggregate_measurements(fits)
+            return Session(self._source_description, "median", agg.values, agg.std, frames=rows)
+        return Session(self._source_description, "none", {}, {}, frames=rows)
+
+    def export_session(self) -> Path | None:
+        """Write :meth:`session` to the ``export`` file (atomically), if one was given."""
+        return None if self.export is None else write_session(self.export, self.session())
+
     def close(self, timeout: float = 60.0) -> None:
-        """Stop the fitting thread (after the fit it is in) and wait for it."""
+        """Stop the fitting thread (after the fit it is in) and wait for it; write the export file."""
         self.player.set(stop=True)
         self._thread.join(timeout)
         self.refiner.close()
+        self.export_session()
 
     # ---- reporting ------------------------------------------------------------------------------
 
@@ -183,11 +220,14 @@ class LiveApp:
             self.refiner.close()
             self.refiner = self._new_refiner()
             self.seconds.clear()
+            self.finished.clear()
             self.drawn.clear()
             self.sensor = None
             self.scene.crop_box = None
-            self.outcomes, self.last = 0, None
+            self.outcomes, self.passes, self.last = 0, 0, None
             self.starts.clear()
+            self.seams.clear()
+            self.rows = []
             guarded(self.error)(self._play_source)()  # a bad source or frame, or a bug, is shown; the thread lives on
             if not self.player.restart_asked:
                 self.set_playing(False)
@@ -198,23 +238,41 @@ class LiveApp:
         with self.open_frames() as source:
             self._source_description = source.description
             self.gui.source.content = f"**Source:** {source.description}"
+            prerender = getattr(source, "prerender", None)  # a rendered source (synthetic): all its frames first
+            if prerender is not None:
+                prerender(self._rendered)
             for outcome in fit_frames(self._frames(source), self.fitter, self.keypoints, self.refiner):
                 self.outcomes += 1
-                self.starts[outcome.start if outcome.fit is not None else "refused"] += 1
+                start = outcome.start if outcome.fit is not None else "refused"
+                self.starts[start] += 1
+                if self._at_seam:
+                    self.seams[start] += 1
+                if outcome.fit is not None:
+                    self.rows.append(frame_row(outcome))
+                self.finished.append(time.monotonic())
                 self.last = outcome
                 self._show_outcome(outcome)
             if not self.player.restart_asked and not self.player.stop_asked:
                 self.gui.messages.content = f"End of the source after {self.outcomes} frames: Restart plays it again."
 
+    def _rendered(self, done: int, total: int) -> None:
+        """Progress of a source rendering its frames before playing."""
+        self.gui.messages.content = (f"Rendering the walk before playing it at the sensor's rate: {done} of "
+                                     f"{total} frames...")  # fmt: skip
+
     def _frames(self, source: FrameSource) -> Iterator[tuple[str, RGBDFrame]]:
-        """The source's frames as the player lets them through; each is drawn before it is fitted.
+        """The source's frames as the player lets them through, ``(name, frame, follows)``; each is
+        read (decoded) only when it is to be fitted, and drawn before it is fitted.
 
         With :attr:`drop_frames`, frames arrive at the sensor's rate and the newest is fitted
-        (:class:`goatlab.capture.pacing.LatestFrames`); else each in turn. A source of known length
-        ends after its last frame without waiting for the player.
+        (:class:`goatlab.capture.pacing.LatestFrames`: the others are dropped unread); else each in
+        turn. A source of known length is played again from its first frame with :attr:`loop`
+        (that frame marked as not following the last), else it ends after its last frame without
+        waiting for the player.
         """
-        frames = iter(source)
-        remaining = len(source) if isinstance(source, Sized) else None
+        finite = isinstance(source, Sized)
+        frames = self._passes(source, finite and self.loop)
+        remaining = len(source) if finite and not self.loop else None
 
         def let_through() -> bool:
             nonlocal remaining
@@ -230,12 +288,28 @@ class LiveApp:
             arriving = each_frame(frames, let_through)
         try:
             for named in arriving:
-                self.show_points(named.frame)
+                frame = named.frame
+                self.show_points(frame)
                 self.gui.messages.content = f"Fitting frame {named.name}..."
-                yield named.name, named.frame
+                self._at_seam = not named.follows
+                yield named.name, frame, named.follows
         finally:
             if self.sensor is not None:
                 self.sensor.close()
+
+    def _passes(self, source: FrameSource, loop: bool) -> Iterator[NamedFrame]:
+        """The source's frames, over and over with ``loop`` (the first of each later pass marked as
+        not following the one before); one pass without."""
+        for n in itertools.count():
+            self.passes = n + 1
+            empty = True
+            for named in source:
+                if n and empty:
+                    named.follows = False
+                empty = False
+                yield named
+            if not loop or empty:
+                return
 
     # ---- display --------------------------------------------------------------------------------
 
@@ -259,10 +333,12 @@ class LiveApp:
         self.gui.messages.content = f"Frame {outcome.name} fitted."
 
     def _shape_refined(self) -> None:
-        """The refiner's thread has a new shape: the table shows it beside the last frame's."""
+        """The refiner's thread has a new shape: the table shows it beside the last frame's; the
+        export file (if any) is written again."""
         last = self.last
         if last is not None and last.fit is not None:
             self.gui.show_measurements(last.name, last.fit)
+        self.safe(lambda: self.export_session())()
 
 
 def main(
@@ -271,7 +347,7 @@ def main(
     model: Path = DEFAULT_MODEL_PATH,
     port: int = 8080,
     host: str = "127.0.0.1",
-    frames: int = 12,
+    frames: int = 30,
     seed: int = 0,
     window: int = 100,
     paused: bool = False,
@@ -280,6 +356,8 @@ def main(
     herd: Path | None = None,
     fps: float = SENSOR_FPS,
     every_frame: bool = False,
+    once: bool = False,
+    export: Path | None = None,
 ) -> None:
     """Fit and measure RGBD frames live in the browser.
 
@@ -300,6 +378,10 @@ def main(
         fps: the rate a recording or frame folder is played at, as its sensor gave it (a live camera keeps
             its own); the fit takes the newest frame and the panel counts those it dropped.
         every_frame: fit every frame in turn, dropping none (stepping through a recording at the fit's pace).
+        once: play a recording or frame folders once and stop at the end (default: over and over, the
+            tracker re-placing the goat where the source starts again).
+        export: write the session's measurements (the running estimate with its sd, and every frame's
+            values) to this .csv or .json file, atomically, at each new one-shape estimate and when the app stops.
     """
     check_port(host, port)  # a bad port, model file or source is refused here, not in the browser
     goat = GoatModel.load(model)
@@ -308,12 +390,17 @@ def main(
         opener().close()
     if herd is not None:
         HerdDB(herd).close()  # an unreadable or foreign file
+    if export is not None:
+        session_suffix(export)
+        if not export.parent.is_dir():
+            raise GoatlabInputError(f"{export}: no folder {export.parent} to write the session in")
     finder = keypoint_finder(keypoints, detector, source)  # a frame folder's own keypoints.json, if any
     torch.set_num_threads(1)  # one fit at a time; the other core draws and serves
     server = start_server(host, port, "goatlab live")
     camera = camera_device(source or "") is not None
     app = LiveApp(server, opener, FrameFitter(goat), window, playing=not paused, keypoints=finder, herd=herd,
-                  drop_frames=not every_frame, sensor_fps=None if camera else fps)  # fmt: skip
+                  drop_frames=not every_frame, sensor_fps=None if camera else fps, loop=not once,
+                  export=export)  # fmt: skip
     try:
         serve_forever(server)
     finally:

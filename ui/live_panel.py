@@ -1,5 +1,5 @@
 """The live app's panel: playback, what is shown, the measurements table, the fit's quality and
-rates, and the herd; each widget wired to the :class:`goatlab.ui.live.LiveApp`."""
+rates, the session's export and the herd; each widget wired to the :class:`goatlab.ui.live.LiveApp`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import viser
 
 from goatlab.fit.result import RGBDFit
-from goatlab.fit.sequence import FrameOutcome, aggregate_measurements
+from goatlab.fit.sequence import FrameOutcome, aggregate_measurements, session_text
 from goatlab.ui.overlays import measurement_table
 
 if TYPE_CHECKING:
@@ -37,12 +37,23 @@ class LivePanel:
             self.measurements = gui.add_markdown("No frame fitted yet.")
         with gui.add_folder("Fit"):
             self.quality = gui.add_markdown("")
+        with gui.add_folder("Export"):
+            export_csv = gui.add_button("Download CSV", icon=viser.Icon.DOWNLOAD,
+                                        hint="the running estimate with its sd, and every frame's values")  # fmt: skip
+            export_json = gui.add_button("Download JSON", icon=viser.Icon.DOWNLOAD, hint="the same as JSON")
+            gui.add_markdown(f"Also written to `{app.export}` at each new estimate and at the end." if app.export
+                             else "`--export FILE` (.csv or .json) also writes it at each new estimate.")  # fmt: skip
         with gui.add_folder("Herd"):
             self.goat_id = gui.add_text("Goat ID", "", hint="the ear tag of the goat in view")
             self.save = gui.add_button("Save to herd", icon=viser.Icon.DEVICE_FLOPPY, disabled=herd is None,
                                        hint=f"record the running median in {herd}" if herd else "start with --herd DB")  # fmt: skip
+            if herd is None:
+                gui.add_markdown("*Save to herd is off: no herd file was given. Start the app with "
+                                 "`--herd HERD.sqlite` (created if new) to record goats in it.*")  # fmt: skip
         self.messages = gui.add_markdown("")
         self.save.on_click(safe(lambda _: app.save_to_herd()))
+        export_csv.on_click(safe(lambda event: self.download(event.client, ".csv")))
+        export_json.on_click(safe(lambda event: self.download(event.client, ".json")))
 
         self.play.on_click(safe(lambda _: app.set_playing(True)))
         self.pause.on_click(safe(lambda _: app.set_playing(False)))
@@ -53,6 +64,18 @@ class LivePanel:
         for box, node in ((self.show_points, "points"), (self.show_mesh, "fit"), (self.show_measures, "measures")):
             box.on_update(safe(lambda _, box=box, node=node: scene.show(node, box.value)))
 
+    def download(self, client: viser.ClientHandle | None, suffix: str) -> str:
+        """Send the session's measurements to the browser that asked, as a ``.csv`` or ``.json`` file.
+
+        Returns:
+            The file's text.
+        """
+        text = session_text(self.app.session(), suffix)
+        if client is not None:
+            client.send_file_download(f"goatlab_live_session{suffix}", text.encode("utf-8"))
+        self.messages.content = f"Session exported as {suffix[1:].upper()} ({len(self.app.rows)} frames)."
+        return text
+
     def buttons(self) -> None:
         """Play and Pause as the player is: the one that would change nothing is off."""
         self.play.disabled = self.app.player.playing
@@ -62,8 +85,9 @@ class LivePanel:
         """The fit's quality flag, chamfer, how it started, and the rates of fits and drawn frames."""
         app = self.app
         flag = fit.quality["flag"]
-        seconds, drawn = app.seconds, app.drawn
-        rate = len(seconds) / sum(seconds)
+        seconds, drawn, done = app.seconds, app.drawn, app.finished
+        fit_rate = (f"**{(len(done) - 1) / (done[-1] - done[0]):.1f} fits/s**" if len(done) > 1 and done[-1] > done[0]
+                    else "fits/s: after two fits")  # fmt: skip
         frame_rate = (f"{(len(drawn) - 1) / (drawn[-1] - drawn[0]):.2f} frames/s drawn"
                       if len(drawn) > 1 and drawn[-1] > drawn[0] else "frame rate: after two frames")  # fmt: skip
         reasons = "; ".join(fit.quality["reasons"])
@@ -71,13 +95,16 @@ class LivePanel:
         arrivals = ("every frame fitted" if sensor is None else
                     f"sensor {sensor.sensor_fps:.1f} frames/s · **{sensor.dropped} dropped**")  # fmt: skip
         start = {"tracked": "tracked", "recovered": "recovered from the last good pose"}.get(outcome.start, "cold fit")
+        seams = app.seams
+        loop = (f" · pass {app.passes}, where it starts again: {seams['recovered']} recovered, {seams['cold']} cold"
+                if app.passes > 1 else "")  # fmt: skip
         self.quality.content = (
             f"**Quality: {flag}**" + (f" ({reasons})" if reasons else "") + "  \n"
             f"chamfer {fit.metrics['chamfer']:.1f} mm · {start} · "
-            f"{fit.timings_s['total']:.2f} s  \n**{rate:.2f} fits/s** (fit time, last {len(seconds)}) · "
-            f"**{frame_rate}**  \n{arrivals}  \n"
+            f"{fit.timings_s['total']:.3f} s  \n{fit_rate} (last {len(done)}; fit time alone "
+            f"{len(seconds) / sum(seconds):.1f}/s) · **{frame_rate}**  \n{arrivals}  \n"
             f"{app.outcomes} frames ({app.starts['tracked']} tracked, {app.starts['recovered']} recovered, "
-            f"{app.starts['cold']} cold), {len(app.fits)} in the median"
+            f"{app.starts['cold']} cold), {len(app.fits)} in the median{loop}"
         )
 
     def show_measurements(self, name: str, fit: RGBDFit) -> None:

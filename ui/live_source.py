@@ -4,15 +4,20 @@ the player (play, pause, step, restart, stop) the fitting thread waits on."""
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Iterator
+import warnings
+from collections.abc import Callable, Iterator, Sized
 from pathlib import Path
 
+from goatlab.capture.recording import RecordingWarning
 from goatlab.capture.sources import SYNTHETIC, FrameSource, NamedFrame, camera_device, open_source
+from goatlab.io.errors import GoatlabInputError
 from goatlab.model import ModelData
 from goatlab.samples import sample_data_dir
 
-# The 12-frame sample walk (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none.
+# The sample walks (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none:
+# the 12-frame sequence, and the 2-second walk across the view that the app plays by default.
 SAMPLE_SEQUENCE: Path | None = None if sample_data_dir() is None else sample_data_dir() / "sequence"
+SAMPLE_WALK: Path | None = None if sample_data_dir() is None else sample_data_dir() / "walk"
 
 
 def source_opener(source: str | None, model: ModelData, frames: int, seed: int) -> Callable[[], FrameSource]:
@@ -21,23 +26,44 @@ def source_opener(source: str | None, model: ModelData, frames: int, seed: int) 
 
     Args:
         source: what :func:`open_source` opens (a path, ``kinect``, ``kinect:DEVICE``, ``synthetic``).
-            None: the sample walk :data:`SAMPLE_SEQUENCE` of a clone, else ``synthetic``.
+            None: the sample walk :data:`SAMPLE_WALK` of a clone, else ``synthetic``.
         model: the model of the synthetic doe.
         frames, seed: the synthetic walk's.
 
     Raises:
-        GoatlabInputError: a source that :func:`open_source` refuses (a path or a Kinect name is
-            checked here, so that the command ends with one line instead of starting the server).
+        GoatlabInputError: a source that :func:`open_source` refuses, a recording cut short, or a
+            first or last frame that does not read (a path or a Kinect name is checked here, so
+            that the command ends with one line instead of starting the server).
     """
     if source is None:
-        has_sample = SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir()
-        source = str(SAMPLE_SEQUENCE) if has_sample else SYNTHETIC
+        has_sample = SAMPLE_WALK is not None and SAMPLE_WALK.is_dir()
+        source = str(SAMPLE_WALK) if has_sample else SYNTHETIC
     if source == SYNTHETIC:  # rendered once, replayed at each restart
         walk = open_source(SYNTHETIC, model, frames, seed)
         return lambda: walk
     if camera_device(source) is None:
-        open_source(source).close()
+        check_source(source)
     return lambda: open_source(source, model, frames, seed)
+
+
+def check_source(spec: str) -> None:
+    """Open a recording or frame folders and read their first and last frames: the live view plays
+    a source over and over, so one that is cut short (its recording's end damaged) or whose frames
+    do not read (8-bit depth, ...) is refused before it starts.
+
+    Raises:
+        GoatlabInputError: the source's own message, naming the file.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RecordingWarning)
+        try:
+            with open_source(spec) as opened:
+                if isinstance(opened, Sized) and hasattr(opened, "frame"):
+                    for index in {0, len(opened) - 1}:
+                        _ = opened.frame(index).frame
+        except RecordingWarning as cut:
+            raise GoatlabInputError(f"{str(cut).split('; reading')[0]}: the live view plays a recording over "
+                                    "and over and refuses one cut short") from None  # fmt: skip
 
 
 def each_frame(frames: Iterator[NamedFrame], let_through: Callable[[], bool]) -> Iterator[NamedFrame]:

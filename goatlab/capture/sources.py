@@ -21,14 +21,13 @@ the simulator.
 
 from __future__ import annotations
 
-import dataclasses
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from goatlab.capture.frames import INTRINSICS_FILE, RGBDFrame, read_frame
-from goatlab.capture.recording import RecordedFrame, Recording, open_recording
+from goatlab.capture.recording import Recording, open_recording
 from goatlab.closing import Closing
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
@@ -38,19 +37,43 @@ VIEWS_FOLDER = "views"
 RECORDING_SUFFIX = ".mkv"
 
 
-@dataclasses.dataclass(eq=False)
 class NamedFrame:
-    """A frame of a source.
+    """A frame of a source, read (decoded) when its :attr:`frame` is first asked for: a live view
+    that drops frames never decodes the dropped ones.
 
-    Attributes:
+    Args:
         name: unique within its source (a folder or camera name, a capture index), usable as a folder name.
-        frame: the RGBD frame.
+        frame: the RGBD frame, when it is already in memory.
         timestamp_s: capture time in seconds on the source's clock; None when the source has none.
+        load: reads the frame (instead of ``frame``); called once, in the thread that asks for it.
+        follows: False where the frame does not follow the one before it (a looped source's seam):
+            tracking re-places the goat instead of stepping from the last pose.
+
+    Raises:
+        ValueError: neither or both of ``frame`` and ``load``.
     """
 
-    name: str
-    frame: RGBDFrame
-    timestamp_s: float | None = None
+    __slots__ = ("name", "timestamp_s", "follows", "_frame", "_load")
+
+    def __init__(self, name: str, frame: RGBDFrame | None = None, timestamp_s: float | None = None,
+                 load: Callable[[], RGBDFrame] | None = None, follows: bool = True) -> None:  # fmt: skip
+        if (frame is None) == (load is None):
+            raise ValueError("a named frame takes its frame or a function that reads it, one of the two")
+        self.name, self.timestamp_s, self.follows = name, timestamp_s, follows
+        self._frame, self._load = frame, load
+
+    @property
+    def frame(self) -> RGBDFrame:
+        """The RGBD frame (read now if it was not yet: the source's errors are raised here)."""
+        if self._frame is None:
+            self._frame = self._load()
+            self._load = None
+        return self._frame
+
+    @property
+    def decoded(self) -> bool:
+        """Whether the frame has been read."""
+        return self._frame is not None
 
 
 @runtime_checkable
@@ -97,8 +120,10 @@ class FolderSource(Closing):
         return (self.frame(i) for i in range(len(self)))
 
     def frame(self, index: int) -> NamedFrame:
-        """Frame ``index`` (GoatlabInputError if its folder is bad, IndexError outside the source)."""
-        return NamedFrame(self.names[index], read_frame(self.folders[index]))
+        """Frame ``index``, read when its ``frame`` is asked for (GoatlabInputError then if its folder
+        is bad; IndexError outside the source now)."""
+        folder = self.folders[index]
+        return NamedFrame(self.names[index], load=lambda: read_frame(folder))
 
     def close(self) -> None:
         """Nothing to release."""
@@ -119,15 +144,15 @@ class RecordingSource(Closing):
         return len(self.recording)
 
     def __iter__(self) -> Iterator[NamedFrame]:
-        return (self._named(r) for r in self.recording)
+        """The captures in order, each read (demuxed and decoded) only when its ``frame`` is asked for."""
+        return (self.frame(i) for i in range(len(self)))
 
     def frame(self, index: int) -> NamedFrame:
-        """Capture ``index`` (IndexError outside the recording)."""
-        return self._named(self.recording.frame(index))
-
-    @staticmethod
-    def _named(recorded: RecordedFrame) -> NamedFrame:
-        return NamedFrame(f"{recorded.index:05d}", recorded.frame, recorded.timestamp_s)
+        """Capture ``index``, read when its ``frame`` is asked for (IndexError outside the recording now)."""
+        if not 0 <= index < len(self):
+            raise IndexError(f"{self.recording.path}: capture {index} of {len(self)}")
+        return NamedFrame(f"{index:05d}", None, float(self.recording.timestamps_s[index]),
+                          load=lambda: self.recording.frame(index).frame)  # fmt: skip
 
     def close(self) -> None:
         """Close the recording."""

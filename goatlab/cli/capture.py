@@ -52,7 +52,7 @@ def cmd_synth_view(args: argparse.Namespace) -> None:
     if args.category not in CATEGORIES or args.view not in VIEWS:
         raise GoatlabInputError(f"category one of {', '.join(CATEGORIES)}; view one of {', '.join(VIEWS)}")
     dirs = write_sequence(out, model_data(args.model), args.frames, args.seed, args.category, args.view,
-                          meshes=not args.no_meshes)  # fmt: skip
+                          meshes=not args.no_meshes, travel_m=args.travel)  # fmt: skip
     print(f"wrote {len(dirs)} frame folders under {out}")
 
 
@@ -178,5 +178,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--category", default="walking", help="pose category")
     p.add_argument("--view", default="side", help="side or oblique")
     p.add_argument("--no-meshes", action="store_true", help="leave the true meshes out of gt/ (measurements only)")
+    p.add_argument("--travel", type=float, default=None, metavar="M",
+                   help="walking: cross M metres of the corridor over all the frames, a gait cycle a second "
+                        "(default: the first frames of a 0.4 m walk)")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     p.set_defaults(func=cmd_synth_view)

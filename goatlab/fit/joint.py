@@ -11,6 +11,9 @@ single-view terms (:class:`goatlab.fit.frame_terms.FrameTerms`), averaged, with 
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import os
+import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -27,6 +30,7 @@ from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.stages import FRAME_DATA_WEIGHTS, Stage
 from goatlab.fit.subset import SubsetOutput
 from goatlab.measure.measurements import MEASUREMENT_KEYS
+from goatlab.model.goat_model import GoatModel
 
 MAX_KEYFRAMES = 8
 JOINT_STAGE = Stage("joint", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
@@ -200,11 +204,16 @@ class ShapeRefiner:
     ``t * (1 / duty - 1)`` s before the next, so that on two cores the tracker keeps its rate (the
     live app refining without rest fitted 1.4 frames a second, against 5.2 with no refiner:
     both threads need Python's lock for every tensor operation).
+
+    With ``process`` (and ``background``), the refinements run in a process of their own (spawned,
+    one torch thread, at a lower priority), which holds no lock of the tracker's: the keyframes
+    kept are sent to it as they change (each once, a few MB), its shapes come back to a thread
+    here that records them; ``duty`` is then unused (the operating system shares the cores).
     """
 
     def __init__(self, fitter: FrameFitter, capacity: int = MAX_KEYFRAMES, stage: Stage = REFINE_STAGE,
                  background: bool = False, on_refined: Callable[[], None] | None = None,
-                 duty: float = 1.0) -> None:  # fmt: skip
+                 duty: float = 1.0, process: bool = False) -> None:  # fmt: skip
         if not 0.0 < duty <= 1.0:
             raise ValueError(f"duty must be in (0, 1], got {duty}")
         self.fitter, self.stage, self.on_refined, self.duty = fitter, stage, on_refined, duty
@@ -215,7 +224,9 @@ class ShapeRefiner:
         self._cond = threading.Condition()
         self._pending = self._closed = self._running = False
         self.error: str | None = None  # why the last background refinement failed (the thread goes on)
-        self._thread = threading.Thread(target=self._work, name="shape-refiner", daemon=True) if background else None
+        self._worker: _WorkerLink | None = _WorkerLink(self) if background and process else None
+        work = self._worker.receive if self._worker is not None else self._work
+        self._thread = threading.Thread(target=work, name="shape-refiner", daemon=True) if background else None
         if self._thread is not None:
             self._thread.start()
 
@@ -225,6 +236,9 @@ class ShapeRefiner:
         with self._cond:
             if not self.keyframes.offer(name, obs, fit) or len(self.keyframes) < 2:
                 return False
+            if self._worker is not None:
+                self._worker.send(self.keyframes.items)
+                return True
             if self._thread is not None:
                 self._pending = True
                 self._cond.notify_all()
@@ -239,6 +253,10 @@ class ShapeRefiner:
         shape = fit_sequence_shape(self.fitter, items, self.stage)
         for k, f in zip(items, shape.fits):
             k.fit = f  # the next refinement starts from this one
+        self._record(shape)
+
+    def _record(self, shape: SequenceShape) -> None:
+        """A new shape: how far it moved each measure, and the callback."""
         with self._cond:
             if self.shape is not None:
                 old, new = self.shape.measurements, shape.measurements
@@ -252,15 +270,20 @@ class ShapeRefiner:
     def wait_idle(self, timeout: float | None = None) -> bool:
         """Wait until no refinement is asked for or running (True), or ``timeout`` s passed (False)."""
         with self._cond:
+            if self._worker is not None:
+                return self._cond.wait_for(self._worker.idle, timeout)
             return self._cond.wait_for(lambda: not self._pending and not self._running, timeout)
 
     def close(self) -> None:
-        """Stop the background thread after the refinement it is in (none to stop without one)."""
+        """Stop the background thread after the refinement it is in (none to stop without one); the
+        refining process is ended at once."""
         if self._thread is None:
             return
         with self._cond:
             self._closed = True
             self._cond.notify_all()
+        if self._worker is not None:
+            self._worker.close()
         if threading.current_thread() is not self._thread:
             self._thread.join()
 
@@ -289,3 +312,104 @@ class ShapeRefiner:
     def settled(self) -> bool:
         recent = self.changes_mm[-SETTLE_RUNS:]
         return len(recent) == SETTLE_RUNS and max(recent) <= SETTLE_MM
+
+
+class _WorkerLink:
+    """A :class:`ShapeRefiner`'s refining process (:func:`_refine_in_process`) and the pipe to it:
+    the keyframes go out as they change (each keyframe once), the shapes come back."""
+
+    def __init__(self, refiner: ShapeRefiner) -> None:
+        self.refiner = refiner
+        ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads (the server's)
+        self._conn, theirs = ctx.Pipe()
+        self._process = ctx.Process(target=_refine_in_process, args=(theirs, refiner.fitter.model.data, refiner.stage),
+                                    name="shape-refiner", daemon=True)  # fmt: skip
+        self._process.start()
+        theirs.close()
+        self._sent: set[int] = set()  # the keyframes (by index) the process holds
+        self.asked = self.answered = 0  # keyframe sets sent, and answered (refined or refused)
+        # A pipe's send blocks until the process reads (it does between refinements): a thread of
+        # its own sends, so an offer never waits.
+        self._outbox: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
+        self._sender = threading.Thread(target=self._send_all, name="shape-refiner-send", daemon=True)
+        self._sender.start()
+
+    def idle(self) -> bool:
+        """Every keyframe set sent has been answered (call with the refiner's condition held)."""
+        return self.answered >= self.asked
+
+    def send(self, items: Sequence[Keyframe]) -> None:
+        """The keyframes kept now (the new ones in full, the others by index); call with the
+        refiner's condition held."""
+        new = [k for k in items if k.index not in self._sent]
+        self._sent = {k.index for k in items}
+        self.asked += 1
+        self._outbox.put((self.asked, [k.index for k in items], new))
+
+    def _send_all(self) -> None:
+        """The sending thread: the keyframe sets in order, until :meth:`close`."""
+        while (message := self._outbox.get()) is not None:
+            try:
+                self._conn.send(message)
+            except (BrokenPipeError, OSError) as e:  # the process ended: shown as the refiner's error
+                self.refiner.error = f"the refining process ended ({e})"
+                return
+
+    def receive(self) -> None:
+        """The thread here: record each shape the process sends back, until it ends."""
+        r = self.refiner
+        while True:
+            try:
+                asked, shape, error = self._conn.recv()
+            except (EOFError, OSError):
+                with r._cond:
+                    self.answered = self.asked
+                    r._cond.notify_all()
+                return
+            if shape is not None:
+                r._record(shape)
+            r.error = error or r.error
+            with r._cond:
+                self.answered = max(self.answered, asked)
+                r._cond.notify_all()
+
+    def close(self) -> None:
+        """End the process now (a refinement it is in is lost), the sending thread and the pipe."""
+        self._outbox.put(None)
+        self._process.terminate()
+        self._process.join(5.0)
+        self._conn.close()
+
+
+def _refine_in_process(conn, model_data, stage: Stage) -> None:
+    """The refining process: hold the keyframes sent, refine after each set (sets that arrived
+    meanwhile folded into one), send back ``(set number, shape or None, error or None)``."""
+    os.nice(10)  # the tracker's process first when the cores are busy
+    torch.set_num_threads(1)
+    fitter = FrameFitter(GoatModel(model_data))
+    held: dict[int, Keyframe] = {}
+    while True:
+        try:
+            message = conn.recv()
+            while conn.poll():  # fold the sets that arrived while refining into the newest
+                _merge(held, message)
+                message = conn.recv()
+            asked, items = _merge(held, message)
+        except (EOFError, OSError):
+            return
+        try:
+            shape = fit_sequence_shape(fitter, items, stage)
+            for k, f in zip(items, shape.fits):
+                k.fit = f  # the next refinement starts from this one
+            conn.send((asked, shape, None))
+        except Exception as e:  # a degenerate keyframe set: reported, the next set retries
+            conn.send((asked, None, f"{type(e).__name__}: {e}"))
+
+
+def _merge(held: dict[int, Keyframe], message: tuple[int, list[int], list[Keyframe]]) -> tuple[int, list[Keyframe]]:
+    """Apply a keyframe set to ``held`` (in place): the set's number and its keyframes in order."""
+    asked, kept, new = message
+    held.update({k.index: k for k in new})
+    for index in set(held) - set(kept):
+        del held[index]
+    return asked, [held[i] for i in kept]

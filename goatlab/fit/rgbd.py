@@ -176,7 +176,7 @@ class FrameFitter:
 
     def next_fit(
         self, frame: RGBDFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None = None,
-        before: RGBDFit | None = None,
+        before: RGBDFit | None = None, follows: bool = True,
     ) -> NextFit:  # fmt: skip
         """A sequence's next frame: tracked from ``last`` (the goat found near it,
         :func:`goatlab.fit.observation.observe_tracked`, and :meth:`track_step`); a lost track re-placed
@@ -186,14 +186,20 @@ class FrameFitter:
         A fit is lost when it failed, or when its chamfer grew past :data:`DRIFT_FACTOR` times (and
         :data:`DRIFT_MARGIN_MM` more than) ``anchor_mm``, the chamfer of the sequence's last cold fit.
         ``before``: the fit before ``last``, whose change to ``last`` the step starts ahead by
-        (:func:`goatlab.fit.start.warm_start`).
+        (:func:`goatlab.fit.start.warm_start`). ``follows`` False: the frame does not follow ``last``
+        (a looped source's seam): the goat is looked for in the whole frame and re-placed from
+        ``last`` (a recovery, no tracking step), fitted cold only when that is lost. So is a goat
+        that left the window round ``last``, or that tracking and a recovery in that window lost
+        (it walked on while a slow fit ran, as live): a second recovery, from the whole frame,
+        before a cold fit.
 
         Raises:
             GoatlabInputError: the frame refused by :func:`goatlab.fit.observation.observe` (no goat
                 in view...).
         """
         t0 = time.perf_counter()
-        if last is not None:
+        obs = None
+        if last is not None and follows:
             try:
                 obs = observe_tracked(frame, last, keypoints)
             except SourceFault:
@@ -207,6 +213,15 @@ class FrameFitter:
                     fit, start = self.recover(obs, last), "recovered"
                 if not lost(fit, anchor_mm):
                     return NextFit(fit, obs, start, seen)
+        if last is not None:  # a seam, or the goat far from the last fit (a slow fit let it walk on):
+            # the goat of the whole frame, re-placed from the last fit
+            t0 = time.perf_counter()
+            obs = observe(frame, keypoints)
+            seen = time.perf_counter() - t0
+            fit = self.recover(obs, last)
+            if not lost(fit, anchor_mm):
+                return NextFit(fit, obs, "recovered", seen)
+            return NextFit(self.fit(obs), obs, "cold", seen)
         t0 = time.perf_counter()
         obs = observe(frame, keypoints)
         return NextFit(self.fit(obs), obs, "cold", time.perf_counter() - t0)

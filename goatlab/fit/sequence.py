@@ -11,7 +11,9 @@ well, and a check on the joint one in ``frames.json``.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
 import json
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -27,7 +29,9 @@ from goatlab.fit.joint import KeyframeSink, Keyframes, SequenceShape, fit_sequen
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.atomic import atomic_write_text
+from goatlab.io.csvfile import read_csv_rows
 from goatlab.io.errors import GoatlabInputError, naming
+from goatlab.io.jsonfile import read_json_format
 from goatlab.measure.measurements import MEASUREMENT_KEYS, MEASUREMENTS_FORMAT
 
 MAD_TO_STD = 1.4826
@@ -98,7 +102,7 @@ class FrameOutcome:
 
 
 def fit_frames(
-    frames: Iterable[tuple[str, RGBDFrame]], fitter: FrameFitter,
+    frames: Iterable[tuple[str, RGBDFrame] | tuple[str, RGBDFrame, bool]], fitter: FrameFitter,
     keypoints: Callable[[RGBDFrame], object] | None = None, keyframes: KeyframeSink | None = None,
 ) -> Iterator[FrameOutcome]:  # fmt: skip
     """Fit named frames in order, each warm-started from the last good fit
@@ -110,7 +114,10 @@ def fit_frames(
     offered to ``keyframes`` (a drifted one was recovered or fitted cold before it is offered).
 
     Args:
-        frames: ``(name, frame)`` pairs.
+        frames: ``(name, frame)`` pairs, or ``(name, frame, follows)``: ``follows`` False where the
+            frame does not follow the one before (a looped source's seam), so the goat is re-placed
+            from the last good fit (a recovery, :meth:`goatlab.fit.rgbd.FrameFitter.next_fit`)
+            instead of tracked.
         fitter: the fitter (its model and stages).
         keypoints: optional detector ``frame -> Keypoints2D``.
         keyframes: offered every fitted frame (with its observation), for a joint
@@ -124,10 +131,12 @@ def fit_frames(
     last: RGBDFit | None = None
     before: RGBDFit | None = None  # the fit before last, when last was tracked from it
     anchor = np.inf  # chamfer (mm) of the last cold fit
-    for name, frame in frames:
+    for name, frame, *follows in frames:
         kp = keypoints(frame) if keypoints is not None else None
+        if follows and not follows[0]:
+            before = None  # no motion to extrapolate across a seam
         try:
-            step = fitter.next_fit(frame, last, anchor, kp, before)
+            step = fitter.next_fit(frame, last, anchor, kp, before, follows=not follows or follows[0])
         except SourceFault:
             raise  # every later frame would repeat it: the stream stops with its message
         except GoatlabInputError as e:
@@ -220,3 +229,116 @@ def fit_source(
            "joint": joint, "frames": rows}  # fmt: skip
     atomic_write_text(out / "frames.json", json.dumps(doc, indent=1) + "\n")
     return SourceFit(out, best, aggregate, outcomes, shape)
+
+
+SESSION_FORMAT = "goatlab.live-session/1"
+SESSION_SUFFIXES = (".csv", ".json")
+_SESSION_COLUMNS = ("kind", "name", "start", "quality", "chamfer_mm", *MEASUREMENT_KEYS)
+
+
+@dataclasses.dataclass
+class Session:
+    """A live session's measurements (mm): the running estimate and every frame fitted.
+
+    Attributes:
+        source: what was played (a path, a device, ``synthetic ...``).
+        measured_by: ``one shape`` (fitted to ``keyframes`` keyframes; ``settled`` or not), ``median``
+            (of the good frames), or ``none`` (no good fit yet: ``values`` and ``std`` empty).
+        values, std: the estimate's six measures and their standard deviations.
+        frames: one row a fitted frame: ``frame`` (name), ``start`` (tracked, recovered, cold),
+            ``quality`` (good, poor, failed), ``chamfer_mm`` and the six measures.
+    """
+
+    source: str
+    measured_by: str
+    values: dict[str, float]
+    std: dict[str, float]
+    keyframes: int = 0
+    settled: bool = False
+    frames: list[dict] = dataclasses.field(default_factory=list)
+
+
+def frame_row(outcome: FrameOutcome) -> dict:
+    """A fitted frame's row of a :class:`Session` (the outcome must have a fit)."""
+    fit = outcome.fit
+    return {"frame": outcome.name, "start": outcome.start, "quality": fit.quality["flag"],
+            "chamfer_mm": float(fit.metrics["chamfer"]), **fit.measurements.as_dict()}  # fmt: skip
+
+
+def write_session(path: str | os.PathLike, session: Session) -> Path:
+    """Write a session atomically (the previous version kept), as CSV or JSON by the suffix
+    (:func:`session_text`).
+
+    Raises:
+        GoatlabInputError: a suffix other than ``.csv`` or ``.json``.
+    """
+    return atomic_write_text(path, session_text(session, session_suffix(Path(path))))
+
+
+def session_text(session: Session, suffix: str) -> str:
+    """A session as ``.csv`` or ``.json`` text, the numbers exact (``repr`` of the floats).
+
+    The CSV's columns are ``kind,name,start,quality,chamfer_mm`` and the six measures; its rows: one
+    ``source`` (name: the source), one ``estimate`` (name: measured_by; start: the keyframes; quality:
+    settled or refining), one ``sd``, then one ``frame`` row a frame.
+    """
+    if suffix == ".json":
+        return json.dumps({"format": SESSION_FORMAT, "units": "mm", **dataclasses.asdict(session)}, indent=1) + "\n"
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(_SESSION_COLUMNS)
+    blank = ["", "", ""]
+    w.writerow(["source", session.source, *blank, *[""] * len(MEASUREMENT_KEYS)])
+    state = "settled" if session.settled else "refining"
+    w.writerow(["estimate", session.measured_by, session.keyframes, state, "",
+                *[repr(session.values[k]) if k in session.values else "" for k in MEASUREMENT_KEYS]])  # fmt: skip
+    w.writerow(["sd", "", *blank, *[repr(session.std[k]) if k in session.std else "" for k in MEASUREMENT_KEYS]])
+    for row in session.frames:
+        w.writerow(["frame", row["frame"], row["start"], row["quality"], repr(row["chamfer_mm"]),
+                    *[repr(row[k]) for k in MEASUREMENT_KEYS]])  # fmt: skip
+    return out.getvalue()
+
+
+def read_session(path: str | os.PathLike) -> Session:
+    """Read a session :func:`write_session` wrote (CSV or JSON by the suffix).
+
+    Raises:
+        GoatlabInputError: naming the file: missing, not a session file, or a value that is not a number.
+    """
+    p = Path(path)
+    if session_suffix(p) == ".json":
+        doc = read_json_format(p, SESSION_FORMAT)
+        try:
+            return Session(**{f.name: doc[f.name] for f in dataclasses.fields(Session)})
+        except KeyError as e:
+            raise GoatlabInputError(f"{p}: not a live session: no {e.args[0]!r}") from None
+    rows = read_csv_rows(p, "live session", _SESSION_COLUMNS, ",".join(_SESSION_COLUMNS))
+    by_kind = {r["kind"]: r for r in rows if r["kind"] != "frame"}
+    if not {"source", "estimate", "sd"} <= set(by_kind):
+        raise GoatlabInputError(f"{p}: not a live session: it needs a source, an estimate and an sd row")
+
+    def numbers(row: dict[str, str], keys: Sequence[str], line: int | str) -> dict[str, float]:
+        try:
+            return {k: float(row[k]) for k in keys if row[k] != ""}
+        except ValueError:
+            raise GoatlabInputError(f"{p}: row {line}: a measure that is not a number") from None
+
+    estimate = by_kind["estimate"]
+    frames = [{"frame": r["name"], "start": r["start"], "quality": r["quality"],
+               **numbers(r, ("chamfer_mm", *MEASUREMENT_KEYS), i + 2)}
+              for i, r in enumerate(rows) if r["kind"] == "frame"]  # fmt: skip
+    return Session(by_kind["source"]["name"], estimate["name"], numbers(estimate, MEASUREMENT_KEYS, "estimate"),
+                   numbers(by_kind["sd"], MEASUREMENT_KEYS, "sd"), int(estimate["start"] or 0),
+                   estimate["quality"] == "settled", frames)  # fmt: skip
+
+
+def session_suffix(path: Path) -> str:
+    """``.csv`` or ``.json``, the format a session file is written in.
+
+    Raises:
+        GoatlabInputError: another suffix (naming the file).
+    """
+    suffix = path.suffix.lower()
+    if suffix not in SESSION_SUFFIXES:
+        raise GoatlabInputError(f"{path}: a session is written as .csv or .json, not {suffix or 'no suffix'}")
+    return suffix

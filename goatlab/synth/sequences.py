@@ -44,8 +44,12 @@ def _set(pose: np.ndarray, joint: str, axis: int, angle: float) -> None:
     pose[JOINT_INDEX[joint], axis] += angle
 
 
-def sequence(category: str, frames: int, rng: np.random.Generator) -> list[PosedFrame]:
+def sequence(category: str, frames: int, rng: np.random.Generator, travel_m: float = 0.4,
+             cycles: float = 1.0) -> list[PosedFrame]:  # fmt: skip
     """A motion of ``frames`` frames of the given category, amplitudes drawn from ``rng``.
+
+    Walking covers ``travel_m`` metres along the corridor, centred on the start drawn, in
+    ``cycles`` gait cycles (the other categories stay in place and ignore both).
 
     The goat walks or stands in the corridor along +X around x = 0, heading jittered by a few degrees.
     Translations here put the pelvis's rest height unchanged; :func:`pose_goat` then sets the
@@ -69,7 +73,7 @@ def sequence(category: str, frames: int, rng: np.random.Generator) -> list[Posed
             _set(pose, "head", 2, 0.1 * amp * np.sin(2 * np.pi * (phase0 + 0.2 * t)))
             _set(pose, "tail_1", 2, 0.2 * np.sin(2 * np.pi * (phase0 + t)))
         elif category == "walking":  # a lateral-sequence walk: LH, LF, RH, RF a quarter cycle apart
-            cycle = phase0 + t
+            cycle = phase0 + cycles * t
             for leg, offset in (("hind_l", 0.0), ("fore_l", 0.25), ("hind_r", 0.5), ("fore_r", 0.75)):
                 prot, flex = _leg_angles((cycle + offset) % 1.0)
                 s = leg[-1]
@@ -84,7 +88,7 @@ def sequence(category: str, frames: int, rng: np.random.Generator) -> list[Posed
                     _set(pose, f"hock_{s}", 1, -0.5 * amp * flex)
                     _set(pose, f"hind_fetlock_{s}", 1, 0.3 * amp * flex)
             _set(pose, "neck_base", 1, 0.05 * np.sin(4 * np.pi * cycle))
-            x = x0 - 0.2 + 0.4 * t
+            x = x0 - travel_m / 2 + travel_m * t
         elif category == "head_turning":
             yaw = side * amp * 0.55 * _ease(np.array(t))
             for joint, share in (("neck_base", 0.35), ("neck_mid", 0.35), ("head", 0.3)):

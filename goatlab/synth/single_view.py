@@ -11,7 +11,7 @@ import dataclasses
 import json
 import os
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,7 @@ from goatlab.capture.sim.raycast import Raycaster
 from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.capture.sources import NamedFrame
 from goatlab.closing import Closing
+from goatlab.io.errors import GoatlabInputError
 from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
@@ -173,14 +174,22 @@ def write_case(folder: str | os.PathLike, case: SingleViewCase, model: ModelData
 
 def write_sequence(
     out: str | os.PathLike, model: ModelData, frames: int, seed: int, category: str = "walking", view: str = "side",
-    cycle_frames: int = 30, meshes: bool = True,
+    cycle_frames: int = 30, meshes: bool = True, travel_m: float | None = None,
 ) -> list[Path]:  # fmt: skip
     """A folder of ``frames`` frame folders (``frame_000`` ...) of one synthetic goat's motion seen by
-    one camera, ``cycle_frames`` frames per motion cycle (30: one gait cycle a second at 30 fps)."""
+    one camera, ``cycle_frames`` frames per motion cycle (30: one gait cycle a second at 30 fps).
+
+    ``travel_m``: a walk that far along the corridor over all the frames, a gait cycle every
+    ``cycle_frames`` (the goat crosses the view: ``goatlab synth-view --travel``); None: the first
+    ``frames`` of a 0.4 m walk of one cycle over ``max(cycle_frames, frames)`` frames.
+    """
     rng = np.random.default_rng(seed)
     goat = sample_herd(1, rng, model)[0]
     rest = rest_mesh(goat, model, template_correspondence(model))
-    motion = sequence(category, max(cycle_frames, frames), rng)[:frames]
+    if travel_m is None:
+        motion = sequence(category, max(cycle_frames, frames), rng)[:frames]
+    else:
+        motion = sequence(category, frames, rng, travel_m, frames / cycle_frames)
     cam = single_view_camera(view, float(rng.uniform(*DISTANCES_M)), rng)
     root = Path(out)
     return [write_case(root / f"frame_{i:03d}", render_case(model, goat, rest, posed, category, view, cam, rng), model,
@@ -202,6 +211,8 @@ class SyntheticWalk(Closing):
     """
 
     def __init__(self, model: ModelData | None = None, frames: int = 12, seed: int = 0) -> None:
+        if frames < 1:
+            raise GoatlabInputError(f"synthetic: a walk of {frames} frames; it needs 1 or more (--frames)")
         if model is None:
             model = load_model(DEFAULT_MODEL_PATH)
         self.description = f"synthetic doe walking past a side camera ({frames} frames, seed {seed})"
@@ -216,11 +227,22 @@ class SyntheticWalk(Closing):
 
     def __iter__(self) -> Iterator[NamedFrame]:
         for i in range(self._count):
-            with self._lock:
-                if i == len(self._frames):
-                    self._frames.append(next(self._cases).frame)
-                frame = self._frames[i]
-            yield NamedFrame(f"{i:03d}", frame)
+            yield NamedFrame(f"{i:03d}", self._render(i))
+
+    def prerender(self, progress: Callable[[int, int], None] | None = None) -> None:
+        """Render every frame now (about a second each), so that playing the walk waits for none;
+        ``progress(done, total)`` after each."""
+        for i in range(self._count):
+            self._render(i)
+            if progress is not None:
+                progress(i + 1, self._count)
+
+    def _render(self, i: int) -> RGBDFrame:
+        """Frame ``i``, rendered now if it was not yet (frames render in order)."""
+        with self._lock:
+            while len(self._frames) <= i:
+                self._frames.append(next(self._cases).frame)
+            return self._frames[i]
 
     def close(self) -> None:
         """Nothing to release (the frames are kept for the next pass)."""

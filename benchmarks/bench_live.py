@@ -17,10 +17,12 @@ restarts (cold fits after the first) and recoveries per 100 frames; accuracy of 
 cold fits of the same frames (every ``--cold-every``-th frame): the chamfer (observed, and against the
 true surface for synthetic walks) and the measurement MAE against the truth.
 
-Then the live app (``goatlab ui live``'s :class:`LiveApp`, headless: its server, no browser) is fed
-the sample walk and one synthetic walk, each played back and forth for ``--app-seconds`` (a goat that
-keeps moving in view) at ``--fps`` (30), as a sensor streams them, and it prints how many frames it
-fitted and dropped (the first, cold fit included: the sensor streams on through it).
+Then the live app (``goatlab ui live``'s :class:`LiveApp`, headless: its server, no browser) plays
+what ``goatlab ui live`` plays with no argument, the shipped walk across the view
+(``sample_data/walk``, looped, the seam re-placed by the tracker), and ``synthetic`` (rendered
+first), each for ``--app-seconds`` at ``--fps`` (30) as a sensor streams them, and prints how many
+frames it fitted (tracked, recovered, cold; the seams' recoveries) and dropped, and its rate beside
+the tracker's alone on the same walk (every frame in turn, nothing else running).
 
 Last, the cold one-frame command's wall time (``bench_cold.py``'s first section, ``--cold-repeats``
 fresh processes).
@@ -39,7 +41,7 @@ import socket
 import statistics
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +49,7 @@ import torch
 import trimesh
 
 from goatlab.capture.frames import RGBDFrame
-from goatlab.capture.sources import NamedFrame, open_source
+from goatlab.capture.sources import open_source
 from goatlab.eval import metrics as M
 from goatlab.fit.observation import observe
 from goatlab.fit.rgbd import FrameFitter
@@ -62,6 +64,7 @@ from bench_cold import FRAME, cold_command  # noqa: E402
 from common import machine_line  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "sequence"
+WALK = Path(__file__).resolve().parents[1] / "sample_data" / "walk"
 
 
 @dataclasses.dataclass
@@ -167,37 +170,9 @@ def synthetic_walks(model: GoatModel, count: int, frames: int, seed: int) -> lis
     return walks
 
 
-class ListSource:
-    """Frames held in memory as a frame source (``goatlab.capture.sources.FrameSource``)."""
-
-    def __init__(self, frames: Sequence[tuple[str, RGBDFrame]], description: str) -> None:
-        self.frames, self.description = list(frames), description
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def __iter__(self) -> Iterator[NamedFrame]:
-        return (NamedFrame(n, f) for n, f in self.frames)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def __enter__(self) -> ListSource:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def back_and_forth(frames: Sequence[tuple[str, RGBDFrame]], count: int) -> list[tuple[str, RGBDFrame]]:
-    """``count`` frames of the walk played forward, backward, forward...: a goat that keeps moving in
-    view, as a sensor streams it (each named by its place in the stream)."""
-    order = list(range(len(frames))) + list(range(len(frames) - 2, 0, -1))
-    return [(f"{i:05d}", frames[order[i % len(order)]][1]) for i in range(count)]
-
-
-def live_app_drops(fitter: FrameFitter, label: str, frames: Sequence[tuple[str, RGBDFrame]], fps: float) -> None:
-    """Play ``frames`` through the live app at ``fps`` (no browser) and print what it fitted and dropped."""
+def live_app(fitter: FrameFitter, label: str, opener, fps: float, seconds: float) -> None:
+    """Play the source ``opener()`` opens through the live app at ``fps`` for ``seconds`` (no
+    browser; looped, as ``goatlab ui live`` plays it) and print what it fitted and dropped."""
     from goatlab.ui.common import start_server
     from goatlab.ui.live import LiveApp
 
@@ -205,24 +180,27 @@ def live_app_drops(fitter: FrameFitter, label: str, frames: Sequence[tuple[str, 
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     server = start_server(port=port)
-    app = LiveApp(server, lambda: ListSource(frames, label), fitter, playing=False, sensor_fps=fps)
-    t = time.perf_counter()
+    app = LiveApp(server, opener, fitter, playing=False, sensor_fps=fps)
     try:
-        app.set_playing(True)
-        first = None  # when the first (cold) fit was shown
-        while "End of the source" not in app.gui.messages.content and time.perf_counter() - t < 1800:
-            if first is None and app.outcomes:
-                first = (time.perf_counter(), app.outcomes, app.sensor.dropped)
+        while app.sensor is None:  # a rendered source renders first
             time.sleep(0.05)  # a benchmark polling the app's state, not a test
-        end = time.perf_counter()
-        sensor = app.sensor
+        app.set_playing(True)
+        t = time.perf_counter()
+        first = None  # when the first (cold) fit was shown
+        while time.perf_counter() - t < seconds:
+            if first is None and app.outcomes:
+                first = (time.perf_counter(), app.outcomes, app.sensor.dropped, app.starts["tracked"])
+            time.sleep(0.05)
+        end, sensor, starts = time.perf_counter(), app.sensor, app.starts
         print(f"  live app, {label} at {fps:.0f} frames/s: {sensor.received} frames arrived in {end - t:.1f} s, "
-              f"{app.outcomes} fitted ({app.starts['tracked']} tracked, {app.starts['recovered']} recovered, "
-              f"{app.starts['cold']} cold), {sensor.dropped} dropped ({100 * sensor.dropped / max(sensor.received, 1):.0f} %)")  # fmt: skip
+              f"{app.outcomes} fitted ({starts['tracked']} tracked, {starts['recovered']} recovered, "
+              f"{starts['cold']} cold, {starts['refused']} refused), {sensor.dropped} dropped; {app.passes} passes, "
+              f"at the seams {dict(app.seams)}; {app.refiner.refinements} one-shape refinements"
+              f"{', settled' if app.refiner.settled else ''}")  # fmt: skip
         if first is not None and end > first[0]:
-            n, dropped = app.outcomes - first[1], sensor.dropped - first[2]
-            print(f"    after the first (cold) fit: {n / (end - first[0]):.1f} fits/s, {dropped} of {n + dropped} "
-                  f"frames dropped ({100 * dropped / max(n + dropped, 1):.0f} %)")  # fmt: skip
+            n, dropped, tracked = app.outcomes - first[1], sensor.dropped - first[2], starts["tracked"] - first[3]
+            print(f"    after the first (cold) fit: {n / (end - first[0]):.1f} fits/s, {100 * tracked / max(n, 1):.0f} % "
+                  f"tracked, {dropped} of {n + dropped} frames dropped ({100 * dropped / max(n + dropped, 1):.0f} %)")  # fmt: skip
     finally:
         app.close()
         server.stop()
@@ -249,12 +227,16 @@ def main() -> None:
     report(f"synthetic walks ({args.walks} x {args.frames} frames, herd seed {args.seed})",
            [run_walk(fitter, w, args.cold_every) for w in walks])  # fmt: skip
     if not args.no_app:
-        count = int(args.app_seconds * args.fps)
-        live_app_drops(fitter, f"the sample walk back and forth, {count} frames",
-                       back_and_forth([(n, f) for n, f, _ in sample], count), args.fps)  # fmt: skip
-        if walks:
-            live_app_drops(fitter, f"a synthetic walk back and forth, {count} frames",
-                           back_and_forth([(n, f) for n, f, _ in walks[0]], count), args.fps)  # fmt: skip
+        from goatlab.synth.single_view import SyntheticWalk
+
+        with open_source(str(WALK)) as source:
+            walk = [(n.name, n.frame, Truth({k: json.loads((WALK / n.name / "gt" / "measurements.json").read_text())[k]
+                                             for k in MEASUREMENT_KEYS})) for n in source]  # fmt: skip
+        report("the shipped walk (sample_data/walk), tracker alone", [run_walk(fitter, walk, 0)])
+        live_app(fitter, "the shipped walk (sample_data/walk), looped", lambda: open_source(str(WALK)), args.fps,
+                 args.app_seconds)  # fmt: skip
+        synthetic = SyntheticWalk(model.data, frames=30, seed=0)
+        live_app(fitter, "synthetic (30 frames, seed 0), looped", lambda: synthetic, args.fps, args.app_seconds)
     if args.cold_repeats:
         cold_command(FRAME, args.cold_repeats)  # bench_cold.py has its split and the placement's agreement
 

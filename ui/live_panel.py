@@ -47,9 +47,9 @@ class LivePanel:
             self.goat_id = gui.add_text("Goat ID", "", hint="the ear tag of the goat in view")
             self.save = gui.add_button("Save to herd", icon=viser.Icon.DEVICE_FLOPPY, disabled=herd is None,
                                        hint=f"record the running median in {herd}" if herd else "start with --herd DB")  # fmt: skip
-            if herd is None:
-                gui.add_markdown("*Save to herd is off: no herd file was given. Start the app with "
-                                 "`--herd HERD.sqlite` (created if new) to record goats in it.*")  # fmt: skip
+            self.herd_note = gui.add_markdown("" if herd else "*Save to herd is off: no herd file was given. "
+                                              "Start the app with `--herd HERD.sqlite` (created if new) to "
+                                              "record goats in it.*")  # fmt: skip
         self.messages = gui.add_markdown("")
         self.save.on_click(safe(lambda _: app.save_to_herd()))
         export_csv.on_click(safe(lambda event: self.download(event.client, ".csv")))

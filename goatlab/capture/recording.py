@@ -295,6 +295,11 @@ class Recording(Closing):
         base = streams["depth"].time_base
         self.timestamps_s = self._pts["depth"] * float(base)
         interval = np.median(np.diff(self.timestamps_s)) if len(self.timestamps_s) > 1 else _DEFAULT_INTERVAL_S
+        header_s = None if container.duration is None else container.duration / av.time_base
+        if header_s is not None and header_s > self.timestamps_s[-1] + 1.5 * interval:  # cut at a packet's end
+            warnings.warn(f"{path}: the file ends at {self.timestamps_s[-1]:.3f} s, before the {header_s:.3f} s "
+                          f"its header gives (cut short); reading the {len(self)} captures before it",
+                          RecordingWarning, stacklevel=3)  # fmt: skip
         self._match = {name: self._nearest(name, interval / 2) for name in streams if name != "depth"}
 
     def _nearest(self, name: str, tolerance_s: float) -> np.ndarray:

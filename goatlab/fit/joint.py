@@ -378,6 +378,7 @@ class _WorkerLink:
         self._outbox.put(None)
         self._process.terminate()
         self._process.join(5.0)
+        self._sender.join(5.0)  # its send, if any, fails on the ended process
         self._conn.close()
 
 

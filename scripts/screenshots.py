@@ -8,9 +8,9 @@ changed but the pictures) and photographs it in headless chromium (``tests/brows
   tab with the hotkeys, another annotator's set in grey, a second tab asking who is annotating;
 - rig: the right elbow selected, bent, and its weights as a heat map (the gizmo's arrows move it,
   its rings bend it);
-- live: its default source, the sample walk of ``sample_data/sequence``, paused once four frames
-  have fitted well: the point cloud, the fitted goat, the six measurements in 3D and the panel with
-  the running medians;
+- live: its default source, the sample walk of ``sample_data/walk``, paused once four frames
+  have fitted well and the one shape is in: the point cloud, the fitted goat, the six measurements
+  in 3D and the panel with the running medians, the export and why "Save to herd" is off;
 - studio: the sample dataset (without its RGBD views), its first scan registered with the full
   stages and accepted, the fit's error heat map and its colour bar.
 
@@ -117,12 +117,13 @@ def live_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
     """The live view paused once four frames of its default source, the sample walk, have fitted well."""
     goat = GoatModel.load(DEFAULT_MODEL_PATH)
     with contextlib.closing(Served(browser)) as served:
-        # Every frame fitted in turn: at the sensor's 30 frames a second the 12-frame walk would be over
-        # before a second fit, and the picture wants a few good fits in its table.
+        # Every frame fitted in turn: the same picture on any machine, with a few good fits and the
+        # one shape in its table.
         app = LiveApp(served.server, source_opener(None, goat.data, 12, 0), FrameFitter(goat), drop_frames=False)
         served.defer(app.close)
         page, _ = served.open()
-        wait_for(lambda: len(app.fits) >= GOOD_FRAMES, 600, f"{GOOD_FRAMES} good fits", every=1.0)
+        wait_for(lambda: len(app.fits) >= GOOD_FRAMES and app.refiner.shape is not None, 600,
+                 f"{GOOD_FRAMES} good fits and the one shape", every=1.0)  # fmt: skip
         app.set_playing(False)
         wait_for(lambda: "fitted" in app.gui.messages.content, 120, "the frame in progress", every=0.5)
         browser.settle(page, 5.0)

@@ -18,16 +18,19 @@ the fit takes the newest, the panel counting the frames it dropped beside the se
 Sources: a frame folder, a folder of frame folders, a synthetic frame's ``views/`` or an Azure
 Kinect ``.mkv`` recording (:func:`goatlab.capture.sources.open_source`); a live Azure Kinect
 (``kinect``, ``kinect:DEVICE``; the ``source.azure_kinect`` plugin, which needs pyk4a); or
-``synthetic``, a synthetic doe walking past a side camera, rendered as it plays (nothing is
-written). The default is the sample walk shipped in ``sample_data/sequence`` (``synthetic`` where
-goatlab is installed without it).
+``synthetic``, a synthetic doe walking past a side camera, rendered before it plays (nothing is
+written). The default is the sample walk across the view shipped in ``sample_data/walk``
+(``synthetic`` where goatlab is installed without it). A recording or frame folders play over and
+over (``--once``: to the end), the tracker re-placing the goat where the source starts again; a
+frame is decoded only when it is fitted. The session's measurements (the running estimate with its
+sd, every frame's values) download from the panel as CSV or JSON, and ``--export FILE`` writes them.
 
 This module is the fitting thread and its state (:class:`LiveApp`) and the command line
 (:func:`main`); ``live_source`` opens the source and paces it (:class:`Player`), ``live_scene``
 draws the points, the goat and its measurements, ``live_panel`` holds the widgets and their texts.
 
     goatlab ui live                          # the sample walk; then open http://127.0.0.1:8080
-    goatlab ui live synthetic --frames 20 --seed 3
+    goatlab ui live synthetic --frames 20 --seed 3 --export session.csv
     goatlab ui live recordings/doe_17.mkv
     goatlab ui live kinect
 """
@@ -364,7 +367,7 @@ def main(
     Args:
         source: a frame folder, a folder of frame folders, a synthetic frame (its views/), an Azure Kinect
             .mkv recording, "kinect" / "kinect:DEVICE" for a live Azure Kinect (needs pyk4a), or "synthetic" for
-            a doe walking past a side camera, rendered as it plays; default: the sample walk of sample_data/sequence.
+            a doe walking past a side camera, rendered before it plays; default: the sample walk of sample_data/walk.
         model: the goat model to fit.
         port: the port to serve on.
         host: the address to serve on; 127.0.0.1 keeps it on this machine (another prints a warning).

@@ -156,7 +156,7 @@ def _shot(page, path: Path) -> Path:
 PICTURES: dict[str, tuple[Callable[[Browser, Path, Path], list[Path]], tuple[int, int], int | None]] = {
     "annotate": (annotate_pictures, (1440, 860), None),
     "rig": (rig_pictures, (1440, 860), None),
-    "live": (live_pictures, (1440, 1000), 1),
+    "live": (live_pictures, (1440, 1400), 1),
     "studio": (studio_pictures, (1440, 1000), 1),
 }
 

@@ -51,14 +51,14 @@ def test_apps_refuse_bad_arguments_in_one_line(capsys) -> None:
 def test_live_sources(model_data) -> None:
     from goatlab.capture.sources import FolderSource, camera_device
     from goatlab.synth.single_view import SyntheticWalk
-    from goatlab.ui.live_source import SAMPLE_SEQUENCE, source_opener
+    from goatlab.ui.live_source import SAMPLE_WALK, source_opener
 
     opener = source_opener("synthetic", model_data, 5, 0)
     walk = opener()
     assert isinstance(walk, SyntheticWalk) and len(walk) == 5 and opener() is walk  # a restart replays its frames
-    if SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir():  # a checkout ships the sample walk: the default
+    if SAMPLE_WALK is not None and SAMPLE_WALK.is_dir():  # a checkout ships the sample walk: the default
         sample = source_opener(None, model_data, 5, 0)()
-        assert isinstance(sample, FolderSource) and len(sample) == 12 and sample.names[0] == "frame_000"
+        assert isinstance(sample, FolderSource) and len(sample) == 60 and sample.names[0] == "frame_000"
     assert camera_device("kinect") == 0 and camera_device("kinect:2") == 2 and camera_device("synthetic") is None
 
 
@@ -107,7 +107,7 @@ def test_live_fits_a_sequence_and_shows_its_measurements(browser, gui, model_dat
     walk = SyntheticWalk(model_data, frames=3, seed=0)
     fitter = GatedFitter(GoatModel(model_data))
     herd = tmp_path / "herd.sqlite"
-    app = LiveApp(gui.server, lambda: walk, fitter, herd=herd, drop_frames=False)  # every frame, in turn
+    app = LiveApp(gui.server, lambda: walk, fitter, herd=herd, drop_frames=False, loop=False)  # every frame, once
     gui.defer(app.close)
     gui.defer(lambda: fitter.allow(10))  # a fit still waiting ends, so the thread can stop
     # No browser yet: the source is open, and waits to play until one connects.
@@ -273,7 +273,7 @@ def test_live_keeps_serving_and_drops_frames_while_a_slow_fit_runs(gui, model_da
     if SAMPLE_SEQUENCE is None or not SAMPLE_SEQUENCE.is_dir():
         pytest.skip("no sample walk in this install")
     fitter = GatedFitter(GoatModel(model_data))
-    app = LiveApp(gui.server, lambda: open_source(str(SAMPLE_SEQUENCE)), fitter, sensor_fps=30.0)
+    app = LiveApp(gui.server, lambda: open_source(str(SAMPLE_SEQUENCE)), fitter, sensor_fps=30.0, loop=False)
     gui.defer(app.close)
     gui.defer(lambda: fitter.allow(10))
     page, _ = gui.open()

@@ -295,8 +295,10 @@ class Recording(Closing):
         base = streams["depth"].time_base
         self.timestamps_s = self._pts["depth"] * float(base)
         interval = np.median(np.diff(self.timestamps_s)) if len(self.timestamps_s) > 1 else _DEFAULT_INTERVAL_S
+        # A file cut at a packet's end reads whole: its header's duration (the last capture and at most
+        # one interval, as written) tells (not for one capture: no interval to go by).
         header_s = None if container.duration is None else container.duration / av.time_base
-        if header_s is not None and header_s > self.timestamps_s[-1] + 1.5 * interval:  # cut at a packet's end
+        if len(self) > 1 and header_s is not None and header_s > self.timestamps_s[-1] + 1.5 * interval:
             warnings.warn(f"{path}: the file ends at {self.timestamps_s[-1]:.3f} s, before the {header_s:.3f} s "
                           f"its header gives (cut short); reading the {len(self)} captures before it",
                           RecordingWarning, stacklevel=3)  # fmt: skip

@@ -18,7 +18,7 @@ cold fits of the same frames (every ``--cold-every``-th frame): the chamfer (obs
 true surface for synthetic walks) and the measurement MAE against the truth.
 
 Then the live app (``goatlab ui live``'s :class:`LiveApp`, headless: its server, no browser) plays
-what ``goatlab ui live`` plays with no argument, the shipped walk across the view
+what ``goatlab ui live`` plays with no argument, the shipped 2-second walk
 (``sample_data/walk``, looped, the seam re-placed by the tracker), and ``synthetic`` (rendered
 first), each for ``--app-seconds`` at ``--fps`` (30) as a sensor streams them, and prints how many
 frames it fitted (tracked, recovered, cold; the seams' recoveries) and dropped, and its rate beside
@@ -214,6 +214,7 @@ def main() -> None:
     ap.add_argument("--cold-every", type=int, default=10, help="fit every N-th tracked frame cold too (0: none)")
     ap.add_argument("--fps", type=float, default=30.0, help="the sensor rate the live app is fed at")
     ap.add_argument("--app-seconds", type=float, default=20.0, help="seconds of sensor stream the live app is fed")
+    ap.add_argument("--walk", type=Path, default=WALK, help="the walk the live app plays (default: the shipped one)")
     ap.add_argument("--no-app", action="store_true", help="leave out the live app's dropped frames")
     ap.add_argument("--cold-repeats", type=int, default=3, help="runs of the cold one-frame command (0: none)")
     args = ap.parse_args()
@@ -229,12 +230,12 @@ def main() -> None:
     if not args.no_app:
         from goatlab.synth.single_view import SyntheticWalk
 
-        with open_source(str(WALK)) as source:
-            walk = [(n.name, n.frame, Truth({k: json.loads((WALK / n.name / "gt" / "measurements.json").read_text())[k]
+        where = args.walk
+        with open_source(str(where)) as source:
+            walk = [(n.name, n.frame, Truth({k: json.loads((where / n.name / "gt" / "measurements.json").read_text())[k]
                                              for k in MEASUREMENT_KEYS})) for n in source]  # fmt: skip
-        report("the shipped walk (sample_data/walk), tracker alone", [run_walk(fitter, walk, 0)])
-        live_app(fitter, "the shipped walk (sample_data/walk), looped", lambda: open_source(str(WALK)), args.fps,
-                 args.app_seconds)  # fmt: skip
+        report(f"the walk {where}, tracker alone", [run_walk(fitter, walk, 0)])
+        live_app(fitter, f"the walk {where}, looped", lambda: open_source(str(where)), args.fps, args.app_seconds)
         synthetic = SyntheticWalk(model.data, frames=30, seed=0)
         live_app(fitter, "synthetic (30 frames, seed 0), looped", lambda: synthetic, args.fps, args.app_seconds)
     if args.cold_repeats:

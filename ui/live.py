@@ -19,7 +19,7 @@ Sources: a frame folder, a folder of frame folders, a synthetic frame's ``views/
 Kinect ``.mkv`` recording (:func:`goatlab.capture.sources.open_source`); a live Azure Kinect
 (``kinect``, ``kinect:DEVICE``; the ``source.azure_kinect`` plugin, which needs pyk4a); or
 ``synthetic``, a synthetic doe walking past a side camera, rendered before it plays (nothing is
-written). The default is the sample walk across the view shipped in ``sample_data/walk``
+written). The default is the 2-second sample walk shipped in ``sample_data/walk``
 (``synthetic`` where goatlab is installed without it). A recording or frame folders play over and
 over (``--once``: to the end), the tracker re-placing the goat where the source starts again; a
 frame is decoded only when it is fitted. The session's measurements (the running estimate with its

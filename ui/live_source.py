@@ -15,7 +15,7 @@ from goatlab.model import ModelData
 from goatlab.samples import sample_data_dir
 
 # The sample walks (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none:
-# the 12-frame sequence, and the 2-second walk across the view that the app plays by default.
+# the 12-frame sequence, and the 2-second walk past the camera that the app plays by default.
 SAMPLE_SEQUENCE: Path | None = None if sample_data_dir() is None else sample_data_dir() / "sequence"
 SAMPLE_WALK: Path | None = None if sample_data_dir() is None else sample_data_dir() / "walk"
 

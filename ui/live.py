@@ -19,8 +19,9 @@ Sources: a frame folder, a folder of frame folders, a synthetic frame's ``views/
 Kinect ``.mkv`` recording (:func:`goatlab.capture.sources.open_source`); a live Azure Kinect
 (``kinect``, ``kinect:DEVICE``; the ``source.azure_kinect`` plugin, which needs pyk4a); or
 ``synthetic``, a synthetic doe walking past a side camera, rendered before it plays (nothing is
-written). The default is the 2-second sample walk shipped in ``sample_data/walk``
-(``synthetic`` where goatlab is installed without it). A recording or frame folders play over and
+written). The default is the 12-frame sample sequence shipped in ``sample_data/sequence``, looped
+(``synthetic`` where goatlab is installed without it); ``sample_data/walk`` is a 2-second walk past
+the camera that the app cannot track yet (benchmarks/bench_live.py). A recording or frame folders play over and
 over (``--once``: to the end), the tracker re-placing the goat where the source starts again; a
 frame is decoded only when it is fitted. The session's measurements (the running estimate with its
 sd, every frame's values) download from the panel as CSV or JSON, and ``--export FILE`` writes them.
@@ -78,8 +79,8 @@ class LiveApp:
 
     A finite source is played over and over unless ``loop`` is False (``--once``); where it starts
     again its first frame does not follow its last, and the tracker re-places the goat (a recovery,
-    counted in :attr:`seams`). The one shape is refined in a process of its own (``refine_process``)
-    or in a thread sharing the tracker's lock a share of the time. With ``export``, the session's
+    counted in :attr:`seams`). The one shape is refined in a thread sharing the tracker's lock a share
+    of the time, or in a process of its own (``refine_process``; slower on two cores). With ``export``, the session's
     measurements (:meth:`session`) are written there at each new one-shape estimate and when the
     app closes.
 
@@ -96,7 +97,9 @@ class LiveApp:
                  window: int = 100, playing: bool = True,
                  keypoints: Callable[[RGBDFrame], Keypoints2D] | None = None, herd: Path | None = None,
                  drop_frames: bool = True, sensor_fps: float | None = SENSOR_FPS, loop: bool = True,
-                 export: Path | None = None, refine_process: bool = True) -> None:  # fmt: skip
+                 export: Path | None = None, refine_process: bool = False) -> None:  # fmt: skip
+        # refine_process: on the 2-core machine the refiner's own process took a core from the tracker
+        # (bench_live, quiet, the looped sequence: 3.2 fits/s with it, 7.2 in a thread at REFINE_DUTY).
         self.server, self.open_frames, self.fitter, self.keypoints = server, open_frames, fitter, keypoints
         self.loop, self.export, self.refine_process = loop, export, refine_process
         # As a live sensor: frames arrive at sensor_fps (None: at the source's own pace, a camera's)
@@ -367,7 +370,7 @@ def main(
     Args:
         source: a frame folder, a folder of frame folders, a synthetic frame (its views/), an Azure Kinect
             .mkv recording, "kinect" / "kinect:DEVICE" for a live Azure Kinect (needs pyk4a), or "synthetic" for
-            a doe walking past a side camera, rendered before it plays; default: the sample walk of sample_data/walk.
+            a doe walking past a side camera, rendered before it plays; default: the sample sequence of sample_data/sequence.
         model: the goat model to fit.
         port: the port to serve on.
         host: the address to serve on; 127.0.0.1 keeps it on this machine (another prints a warning).

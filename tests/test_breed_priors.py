@@ -74,6 +74,8 @@ def test_an_unknown_breed_is_refused_in_one_line(with_breeds: ModelData, model_d
     with pytest.raises(GoatlabInputError, match="no breed priors"):
         GoatModel(bare, breed="moroccan")
     assert model_data.breeds == tuple(BREEDS)  # the shipped model holds every body plan's prior
+    with pytest.raises(GoatlabInputError, match="unknown breed 'nubian'; the body plans known are saanen_adult"):
+        with_breed_priors(model_data, ("nubian",))
 
 
 def test_a_held_out_breed_fits_closer_under_its_own_prior(with_breeds: ModelData) -> None:

@@ -55,11 +55,7 @@ def cmd_model_add_breeds(args: argparse.Namespace) -> None:
     from goatlab.synth.breeds import BREEDS
 
     out = check_output_file(args.out, (".npz",))
-    breeds = args.breeds or tuple(BREEDS)
-    unknown = [b for b in breeds if b not in BREEDS]
-    if unknown:
-        raise GoatlabInputError(f"unknown breed {unknown[0]!r}; the body plans known are {', '.join(BREEDS)}")
-    model = with_breed_priors(model_data(args.model), breeds, args.goats, args.seed)
+    model = with_breed_priors(model_data(args.model), args.breeds or tuple(BREEDS), args.goats, args.seed)
     path = save_model(model, out)
     print(f"wrote {path}: shape priors of {', '.join(model.breeds)} ({args.goats} does each)")
 

@@ -51,7 +51,7 @@ class FitParams:
         z = model.v_template.new_zeros
         prior = model.shape_prior
         betas = z(1, model.num_betas) if prior.mean is None else \
-            torch.as_tensor(prior.centre(model.num_betas), dtype=z(0).dtype)[None]  # fmt: skip
+            torch.as_tensor(prior.centre(model.num_betas), dtype=model.v_template.dtype)[None]  # fmt: skip
         return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), betas, z(1, model.num_vertices, 3))
 
     @classmethod

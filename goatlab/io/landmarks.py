@@ -263,7 +263,7 @@ def check_goat_spread(landmarks: LandmarkSet, source: str | os.PathLike) -> None
     Raises:
         GoatlabInputError: naming ``source``, with the spread found.
     """
-    placed = np.array(list(landmarks.placed_positions().values()), dtype=float).reshape(-1, 3)
+    placed = np.array(list(landmarks.placed_positions().values()), dtype=float).reshape(-1, 3)  # (P, 3)
     if len(placed) < 2:
         return
     spread = float(np.ptp(placed, axis=0).max()) * UNITS_TO_METRES[landmarks.units]

@@ -8,6 +8,7 @@ the population's N(0, I), or a breed's from the model file).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import torch
@@ -72,7 +73,14 @@ class ShapePrior:
 
     def information(self, k: int) -> np.ndarray:
         """(k, k) the inverse covariance of the first ``k`` coefficients."""
-        return np.eye(k) if self.cov is None else np.linalg.inv(self.cov[:k, :k])
+        if self.cov is None:
+            return np.eye(k)
+        return self._precision if k == len(self.cov) else np.linalg.inv(self.cov[:k, :k])
+
+    @functools.cached_property
+    def _precision(self) -> np.ndarray:
+        """(K, K) the inverse covariance, inverted once (a fit evaluates the loss every iteration)."""
+        return np.linalg.inv(self.cov)
 
     def loss(self, betas: Tensor) -> Tensor:
         """Mahalanobis norm of shape coefficients (B, K') under the prior, mean over B."""

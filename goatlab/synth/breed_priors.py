@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from goatlab.fit.shape_space import project_betas
+from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
 from goatlab.synth.breeds import BREEDS, sample_breed_herd
 from goatlab.synth.herd import rest_mesh, template_correspondence
@@ -43,11 +44,13 @@ def with_breed_priors(
     """A copy of ``model`` holding a shape prior for each of ``breeds`` (``goats`` does each, at least 2).
 
     Raises:
-        ValueError: an unknown breed, or fewer than 2 does.
+        GoatlabInputError: an unknown breed (the known body plans listed), or fewer than 2 does.
     """
     unknown = [b for b in breeds if b not in BREEDS]
-    if unknown or goats < 2:
-        raise ValueError(f"breeds must be of {', '.join(BREEDS)} (got {unknown}) and goats at least 2")
+    if unknown:
+        raise GoatlabInputError(f"unknown breed {unknown[0]!r}; the body plans known are {', '.join(BREEDS)}")
+    if goats < 2:
+        raise GoatlabInputError(f"a breed's covariance needs 2 does at least, not {goats}")
     means, covs = [], []
     for i, breed in enumerate(breeds):
         betas = breed_betas(model, breed, goats, seed + i)

@@ -23,7 +23,11 @@ Rows (``--rows``):
   noise, wider invalid edge bands, more and larger missing-depth blobs on the coat;
 - ``foreign``: a third-party rigged cow (``goatlab.synth.foreign``) scaled to a doe's withers height,
   single frames of its poses: surface error and flags only (it has no goat measurements), and the
-  withers height against the cow's by the stated rule.
+  withers height against the cow's by the stated rule;
+- ``pablo``: a held-out goat nobody here made ("Goat+motions by Pablo444, CC-BY 4.0",
+  ``goatlab.synth.gltf_goat``) at 0.72 m withers, posed by its own ``walk`` and ``idle`` animations,
+  single cold frames from a side and an oblique camera: the surface error with and without its horns,
+  the flags, and the withers and hip heights against the file's by the stated rules.
 
 Run:
     .venv/bin/python benchmarks/bench_rgbd.py [--goats 3] [--frames 8] [--rows in-family breeds ...]
@@ -213,13 +217,48 @@ def foreign_row(fitter: FrameFitter, rng: np.random.Generator, views: Sequence[s
           f"{np.abs(bh).mean():.1f}, within 2 sd {cover:.0%}")  # fmt: skip
 
 
+def pablo_row(fitter: FrameFitter, seed: int, views: Sequence[str], verbose: bool = False) -> None:
+    """The Pablo444 goat (:func:`goatlab.synth.gltf_goat.gltf_goat_cases`), one cold fit a frame:
+    true chamfer (mm) against its surface with and without horns, flags, withers and hip height
+    errors (mm) against :class:`goatlab.synth.gltf_goat.GoatHeights`."""
+    from goatlab.fit.observation import observe
+    from goatlab.io.errors import GoatlabInputError
+    from goatlab.synth.gltf_goat import gltf_goat_cases, load_gltf_goat
+
+    rows, refused = [], 0
+    for case in gltf_goat_cases(load_gltf_goat(), seed, views):
+        try:
+            fit = fitter.fit(observe(case.view.frame))
+        except GoatlabInputError as e:  # a refusal is a result here
+            refused += 1
+            print(f"  {case.name}: refused: {e}")
+            continue
+        m = fit.measurements
+        row = (true_chamfer(fit.posed_vertices, fit.faces, case.view.gt_mesh),
+               true_chamfer(fit.posed_vertices, fit.faces, case.gt_mesh_no_horns), fit.quality["flag"],
+               m.body_height - 1000 * case.heights.withers_m, m.hip_height - 1000 * case.heights.hip_m)  # fmt: skip
+        rows.append(row)
+        if verbose:
+            print(f"  {case.name}: chamfer {row[0]:.1f} mm (no horns {row[1]:.1f}), {row[2]}, withers {row[3]:+.1f} mm, "
+                  f"hip {row[4]:+.1f} mm", flush=True)  # fmt: skip
+    if not rows:
+        return
+    ch, ch_nh, bh, hh = (np.array([r[k] for r in rows]) for k in (0, 1, 3, 4))
+    flags = {f: sum(r[2] == f for r in rows) for f in ("good", "poor", "failed")}
+    print(f"pablo (Goat+motions by Pablo444, CC-BY 4.0, at 0.72 m withers; {len(rows)} frames, {refused} refused): "
+          f"chamfer vs truth {ch.mean():.1f} +- {ch.std():.1f} mm, without horns {ch_nh.mean():.1f} +- {ch_nh.std():.1f} mm; "
+          f"flags {flags}; good with a true chamfer over 20 mm: {sum(r[2] == 'good' and r[0] > 20 for r in rows)}; "
+          f"withers height {bh.mean():+.1f} mm signed, MAE {np.abs(bh).mean():.1f}; hip height {hh.mean():+.1f} mm "
+          f"signed, MAE {np.abs(hh).mean():.1f}")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--goats", type=int, default=3, help="in-family does (and does per breed: 1)")
     ap.add_argument("--frames", type=int, default=8, help="frames per sequence (the first is fitted cold)")
     ap.add_argument("--categories", nargs="+", default=list(CATEGORIES))
     ap.add_argument("--views", nargs="+", default=["side", "oblique"])
-    ap.add_argument("--rows", nargs="+", default=["in-family", "breeds", "noise2", "foreign"])
+    ap.add_argument("--rows", nargs="+", default=["in-family", "breeds", "noise2", "foreign", "pablo"])
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--model", type=Path, default=None, help="a model file (default: the shipped one)")
     ap.add_argument("--verbose", action="store_true", help="a line per sequence")
@@ -245,6 +284,8 @@ def main() -> None:
             report(f"breeds ({', '.join(BREEDS)})", run_sequences(fitter, cases, args.verbose))
         elif row == "foreign":
             foreign_row(fitter, rng, args.views, args.verbose)
+        elif row == "pablo":
+            pablo_row(fitter, args.seed, args.views, args.verbose)
         else:
             raise SystemExit(f"unknown row {row!r}")
         print(f"  ({time.perf_counter() - t:.0f} s for the row)", flush=True)

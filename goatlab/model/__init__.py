@@ -5,7 +5,8 @@
 - :mod:`goatlab.model.goat_model`: :class:`GoatModel`, the ``nn.Module`` with its named output;
 - :mod:`goatlab.model.model_file`: :class:`ModelData` and the ``.npz`` model file (breed priors included);
 - :mod:`goatlab.model.pca`: the PCA shape space and the shape prior of a fit (population or breed);
-- :mod:`goatlab.model.gltf`: skinned glTF export and import; :mod:`goatlab.model.poses`: example poses.
+- :mod:`goatlab.model.gltf`: skinned glTF export and import; :mod:`goatlab.model.gltf_animation`: a glTF
+  file's animations sampled and its skinned mesh posed; :mod:`goatlab.model.poses`: example poses.
 """
 
 from goatlab.lazy import lazy_names

@@ -1,4 +1,4 @@
-"""Skinned glTF 2.0 binary (``.glb``) export and import.
+"""Skinned glTF 2.0 export (binary, ``.glb``) and import (``.glb``, or ``.gltf`` with its ``.bin``).
 
 Coordinates: goatlab's frame is metres, +Z up, +X toward the head; glTF's is metres, +Y up. The
 export applies the fixed Z-up -> Y-up rotation ``(x, y, z) -> (x, z, -y)`` (-90 degrees about X,
@@ -17,11 +17,12 @@ node is ignored (the joints alone place the mesh).
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TypeVar
 
 import numpy as np
 import pygltflib as gl
@@ -360,7 +361,8 @@ class _BufferBuilder:
 
 
 def read_skinned_glb(path: str | os.PathLike) -> SkinnedMesh:
-    """Read the first skinned mesh of a ``.glb`` (any producer), in goatlab's Z-up frame.
+    """Read the first skinned mesh of a ``.glb`` or a ``.gltf`` with its ``.bin`` (any producer), in
+    goatlab's Z-up frame.
 
     All triangle primitives of the mesh are concatenated. Accessors may be float, (normalized)
     unsigned byte/short or any other glTF component type, interleaved (``byteStride``) or not; nodes
@@ -370,17 +372,33 @@ def read_skinned_glb(path: str | os.PathLike) -> SkinnedMesh:
         GoatlabInputError: a missing or unreadable file, one without a skinned mesh, or a broken
             structure; the one-line message names the file.
     """
+    return read_gltf_with(path, _read_skinned)
+
+
+T = TypeVar("T")
+# What a reader of a loaded file may raise on a malformed one (turned into one GoatlabInputError line).
+_MALFORMED = (ValueError, IndexError, KeyError, TypeError, AttributeError, OSError, struct.error, json.JSONDecodeError)
+
+
+def read_gltf_with(path: str | os.PathLike, read: Callable[[gl.GLTF2], T]) -> T:
+    """Load a glTF file (``.glb``, or ``.gltf`` JSON with its buffers in files beside it or in data
+    URIs) and return ``read(gltf)``.
+
+    Raises:
+        GoatlabInputError: a missing or unreadable file, or one ``read`` finds malformed (it raises
+            ValueError or a lookup error); the one-line message names the file.
+    """
     p = Path(path)
     if not p.is_file():
         raise GoatlabInputError(f"{p}: glTF file not found")
     try:
-        gltf = gl.GLTF2.load_binary(p)
+        gltf = gl.GLTF2.load_json(p) if p.suffix.lower() == ".gltf" else gl.GLTF2.load_binary(p)
         if gltf is None:
             raise ValueError("no JSON chunk")
-        return _read_skinned(gltf)
-    except (ValueError, IndexError, KeyError, TypeError, AttributeError, OSError, struct.error) as e:
+        return read(gltf)
+    except _MALFORMED as e:
         message = " ".join(str(e).split()) or type(e).__name__
-        raise GoatlabInputError(f"{p}: not a usable skinned glTF binary: {message}") from None
+        raise GoatlabInputError(f"{p}: not a usable skinned glTF file: {message}") from None
 
 
 def _read_skinned(gltf: gl.GLTF2) -> SkinnedMesh:

@@ -10,4 +10,6 @@ Modules:
 - :mod:`~goatlab.synth.single_view`: single-view frames beside the corridor, and the synthetic walk that
   :func:`goatlab.capture.sources.open_source` opens as ``synthetic`` (the ``source.synthetic`` plugin);
 - :mod:`~goatlab.synth.foreign`: a third-party quadruped mesh the shape space never saw, as a test goat.
+- :mod:`~goatlab.synth.gltf_goat`: a third-party goat (Goat+motions by Pablo444, CC-BY 4.0) posed by its
+  own animations, the held-out row of the single-view figures.
 """

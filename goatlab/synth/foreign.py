@@ -84,10 +84,23 @@ def withers_height_m(mesh: trimesh.Trimesh) -> float:
     Raises:
         GoatlabInputError: no standing body (see :func:`hoof_points`), or no closed trunk section there.
     """
+    return section_top_height(mesh, hoof_points(mesh).fore[0])
+
+
+def section_top_height(mesh: trimesh.Trimesh, x: float) -> float:
+    """Height (metres, above the mesh's lowest point) of the highest point of the trunk's
+    cross-section in the vertical plane square to the body axis at ``x`` (model frame, metres).
+
+    The trunk's section is the outermost closed loop around the point halfway up the body at the
+    midline (:func:`goatlab.measure.girth.chest_loop`): legs, head, neck and horns cut apart from the
+    trunk by the plane are loops of their own and do not count.
+
+    Raises:
+        GoatlabInputError: no closed trunk section at ``x``.
+    """
     v = np.asarray(mesh.vertices, dtype=np.float64)
-    x_fore = hoof_points(mesh).fore[0]
     low, high = v[:, 2].min(), v[:, 2].max()
-    frame = plane_frame(np.array([x_fore, 0.0, 0.5 * (low + high)]), np.array([1.0, 0.0, 0.0]))
+    frame = plane_frame(np.array([x, 0.0, 0.5 * (low + high)]), np.array([1.0, 0.0, 0.0]))
     loop = chest_loop(mesh, frame)
     return float(frame.to_3d(loop)[:, 2].max() - low)
 

@@ -80,7 +80,10 @@ def test_a_rendered_frame_has_the_goat_with_depth(goat) -> None:
     # The goat's depth agrees with its surface's distance from the camera (metres vs millimetres).
     z = case.view.gt_mesh.vertices[:, 2]
     assert z.min() - 0.05 < np.median(depth[mask]) / 1000 < z.max() + 0.05
-    assert len(case.gt_mesh_no_horns.faces) == 2336 - 170
+    no_horns = case.gt_mesh_no_horns
+    # The horns' own 40 welded vertices each go with them (their base rings are the head's too).
+    assert len(no_horns.faces) == 2336 - 170 and len(no_horns.vertices) == 1188 - 2 * 40
+    assert no_horns.vertices[:, 1].min() > case.view.gt_mesh.vertices[:, 1].min() + 0.05  # camera y down: horns on top
 
 
 def test_case_folder_is_written(goat, tmp_path) -> None:

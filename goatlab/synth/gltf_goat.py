@@ -26,8 +26,8 @@ from within 3 cm):
   does not have: the skin's shoulder joints are not the point of the shoulder and it has no joint at
   the ischium, so no rule here would be more than a guess;
 - **horns**: the two texture charts (faces joined through shared file vertices) that hold the
-  highest vertex on each side of the midline; 57 vertices and 85 triangles each.
-"""
+  highest vertex on each side of the midline; 57 file vertices and 85 triangles each (40 welded
+  vertices of their own, their base rings shared with the head)."""
 
 from __future__ import annotations
 
@@ -113,9 +113,16 @@ class GltfGoat:
 
     def posed(self, animation: str | None = None, t: float = 0.0, horns: bool = True) -> trimesh.Trimesh:
         """The goat's surface (metres, model frame) at time ``t`` of ``animation``; ``horns=False``
-        leaves the horns' triangles out (their vertices stay, unused)."""
-        faces = self.faces if horns else self.faces[~self.horn_faces]
-        return trimesh.Trimesh(self.vertices(animation, t), faces, process=False)
+        leaves the horns out (:meth:`without_horns`)."""
+        mesh = trimesh.Trimesh(self.vertices(animation, t), self.faces, process=False)
+        return mesh if horns else self.without_horns(mesh)
+
+    def without_horns(self, mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+        """``mesh`` (the goat's welded vertices and faces, any frame) without the horns' triangles and
+        the vertices only they use, so that a metric over its vertices leaves the horns out too."""
+        faces = self.faces[~self.horn_faces]
+        used, index = np.unique(faces, return_inverse=True)
+        return trimesh.Trimesh(np.asarray(mesh.vertices)[used], index.reshape(faces.shape), process=False)
 
 
 def _weld(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -174,7 +181,7 @@ def load_gltf_goat(root: str | os.PathLike = GLTF_GOAT_DATA) -> GltfGoat:
 
 def _heights(goat: GltfGoat) -> GoatHeights:
     """The truth heights of the rest pose by the module's rules (metres)."""
-    rest = goat.posed(horns=False)
+    rest = goat.posed()
     names = goat.skin.mesh.joint_names
     for name in (*_HIP_JOINTS, _PELVIS_JOINT):
         if name not in names:
@@ -195,7 +202,7 @@ class GltfGoatCase:
         animation: the animation's short name; ``t``: seconds into it.
         view: the rendered frame (no mask in ``view.frame``), its true mask, camera, and the surface
             with horns in the camera frame (``view.gt_mesh``).
-        gt_mesh_no_horns: the surface without the horns' triangles, camera frame, metres.
+        gt_mesh_no_horns: the surface without the horns (:meth:`GltfGoat.without_horns`), camera frame, metres.
         heights: the truth heights (rest pose).
     """
 
@@ -224,8 +231,7 @@ def gltf_goat_cases(
                 mesh = goat.posed(animation, t)
                 name = f"pablo {animation} {share:.2f} {view}"
                 seen = render_foreign_view(mesh, camera, rng, sensor, name)
-                no_horns = trimesh.Trimesh(seen.gt_mesh.vertices, goat.faces[~goat.horn_faces], process=False)
-                yield GltfGoatCase(name, animation, t, seen, no_horns, goat.heights)
+                yield GltfGoatCase(name, animation, t, seen, goat.without_horns(seen.gt_mesh), goat.heights)
 
 
 def write_gltf_goat_case(folder: str | os.PathLike, case: GltfGoatCase) -> Path:

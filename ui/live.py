@@ -60,7 +60,8 @@ from goatlab.fit.result import RGBDFit
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.sequence import (FrameOutcome, Session, aggregate_measurements, fit_frames, frame_row, session_suffix,
                                   write_session)  # fmt: skip
-from goatlab.herd.records import HerdDB, HerdRecord
+from goatlab.herd.goat_prior import choose_prior
+from goatlab.herd.records import HerdDB, HerdRecord, check_goat_id
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
 from goatlab.ui.common import check_port, guarded, notify, report, serve_forever, start_server
@@ -360,6 +361,8 @@ def main(
     keypoints: Path | None = None,
     detector: str | None = None,
     herd: Path | None = None,
+    goat: str | None = None,
+    breed: str | None = None,
     fps: float = SENSOR_FPS,
     every_frame: bool = False,
     once: bool = False,
@@ -381,6 +384,9 @@ def main(
         keypoints: 2D keypoints (keypoints.json) of a single frame; default: a frame folder's own.
         detector: a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx), run on every frame.
         herd: a herd file (SQLite, created if new) that "Save to herd" records the goat's measurements in.
+        goat: the goat in view (fills in the Goat ID); with --herd, fit under her own shape prior from her
+            earlier good records (goatlab.herd.goat_prior), --breed's or the population's when she has none.
+        breed: fit under this breed's shape prior (the model's breed priors; goatlab info lists them).
         fps: the rate a recording or frame folder is played at, as its sensor gave it (a live camera keeps
             its own); the fit takes the newest frame and the panel counts those it dropped.
         every_frame: fit every frame in turn, dropping none (stepping through a recording at the fit's pace).
@@ -390,12 +396,17 @@ def main(
             values) to this .csv or .json file, atomically, at each new one-shape estimate and when the app stops.
     """
     check_port(host, port)  # a bad port, model file or source is refused here, not in the browser
-    goat = GoatModel.load(model)
-    opener = source_opener(source, goat.data, frames, seed)
+    goat_model = GoatModel.load(model)
+    opener = source_opener(source, goat_model.data, frames, seed)
     if camera_device(source or "") is not None:  # the camera opens (its SDK and the device are there)
         opener().close()
     if herd is not None:
         HerdDB(herd).close()  # an unreadable or foreign file
+    if goat is not None:
+        goat = check_goat_id(goat)
+    choice = choose_prior(goat_model.data, breed, herd, goat, model_source=str(model))  # an unknown breed refused here
+    if choice.note is not None:
+        print(f"note: {choice.note}")
     if export is not None:
         session_suffix(export)
         if not export.parent.is_dir():
@@ -404,9 +415,14 @@ def main(
     torch.set_num_threads(1)  # one fit at a time; the other core draws and serves
     server = start_server(host, port, "goatlab live")
     camera = camera_device(source or "") is not None
-    app = LiveApp(server, opener, FrameFitter(goat), window, playing=not paused, keypoints=finder, herd=herd,
+    fitter = FrameFitter(goat_model, shape_prior=choice.prior)
+    app = LiveApp(server, opener, fitter, window, playing=not paused, keypoints=finder, herd=herd,
                   drop_frames=not every_frame, sensor_fps=None if camera else fps, loop=not once,
                   export=export)  # fmt: skip
+    if goat is not None:
+        app.gui.goat_id.value = goat
+    if choice.note is not None:
+        app.gui.messages.content = choice.note
     try:
         serve_forever(server)
     finally:

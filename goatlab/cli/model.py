@@ -10,8 +10,8 @@ import logging
 from pathlib import Path
 
 from goatlab.cli.shared import (
-    add_breed_option, add_result_options, at_least, check_breed, herd_target, model_data, print_measurements,
-    read_stages, record_in_herd,
+    add_breed_option, add_goat_prior_option, add_result_options, at_least, check_breed, herd_target, model_data,
+    print_measurements, read_stages, record_in_herd, shape_prior_for,
 )
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.paths import check_output_file, check_output_folder, remove_empty_folders
@@ -78,12 +78,13 @@ def cmd_register(args: argparse.Namespace) -> None:
         if not landmarks.is_file():
             raise GoatlabInputError(f"{landmarks}: landmark file not found (give one with --landmarks)")
         herd = herd_target(args, [str(src)])
+        prior = shape_prior_for(args, herd, str(src), args.json)
         import torch
 
         from goatlab.model import GoatModel
 
         torch.set_num_threads(1)  # as each worker of a batch registers its scan
-        reg = register_files(src, landmarks, out, GoatModel.load(args.model, breed=args.breed), stages=stages)
+        reg = register_files(src, landmarks, out, GoatModel(model_data(args.model), shape_prior=prior), stages=stages)
         if herd is not None:
             record_in_herd(herd, str(src), "register", args.json, fit_dir=str(out))
         if args.json:
@@ -106,6 +107,9 @@ def cmd_register(args: argparse.Namespace) -> None:
         raise GoatlabInputError(f"{src}: no scan with landmarks to register ({len(entries)} scans, none with a "
                                 "<stem>.landmarks.json beside it)")  # fmt: skip
     herd = herd_target(args, [str(e.scan) for e in ready], batch=True)
+    if herd is not None and not args.no_goat_prior and not args.json:
+        print("note: a dataset's scans are registered under the breed's or the population's prior (a goat's own "
+              "prior is for one scan)")  # fmt: skip
     unlabelled = [str(e.scan) for e in entries if e.landmarks is None]
     if not args.json:
         for scan in unlabelled:
@@ -162,7 +166,8 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
     check_breed(args)
     check_output_folder(args.out)
     herd = herd_target(args, [str(args.source)])
-    fitter = FrameFitter(GoatModel.load(args.model, breed=args.breed), cold, track)
+    prior = shape_prior_for(args, herd, str(args.source), args.json)
+    fitter = FrameFitter(GoatModel(model_data(args.model), shape_prior=prior), cold, track)
     with open_source(args.source, fitter.model.data) as source:
         frames = ((f.name, f.frame) for f in source)
         if args.max_frames:
@@ -319,6 +324,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: a local cluster")
     p.add_argument("--workers", type=at_least(1), help="local worker processes (default: the machine's cores)")
     add_breed_option(p)
+    add_goat_prior_option(p)
     add_result_options(p, "print the fit (or the batch summary) as JSON",
                        "a stage file (JSON {\"format\": \"goatlab.stages/1\", \"stages\": [...]}, each stage as "
                        "in goatlab/fit/stages.py) run in its order instead of the default landmarks, pose, shape, "
@@ -336,6 +342,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="write a single frame's fit folder even when the fit failed (for inspection)")
     p.add_argument("--model", help="model .npz (default: the shipped one)")
     add_breed_option(p)
+    add_goat_prior_option(p)
     add_result_options(p, "print the measurements as JSON",
                        "a stage file (goatlab.stages/1, as for register): a stage named \"track\" replaces the "
                        "tracking stage of a sequence's warm-started frames; the others, two at least and in their "

@@ -14,6 +14,7 @@ if TYPE_CHECKING:  # the herd and model packages are imported by the commands th
     from goatlab.herd.targets import HerdTarget
     from goatlab.measure.measurements import Measurements
     from goatlab.model import ModelData
+    from goatlab.model.pca import ShapePrior
 
 
 class Parser(argparse.ArgumentParser):
@@ -82,6 +83,32 @@ def check_breed(args: argparse.Namespace) -> None:
     """Refuse ``--breed`` before any work when the model does not hold it (one line listing the known)."""
     if args.breed is not None:
         model_data(args.model).breed_prior(args.breed, args.model or "the shipped model")
+
+
+def add_goat_prior_option(p: argparse.ArgumentParser) -> None:
+    """``--no-goat-prior``: with ``--herd`` and a goat, fit under the breed's or the population's prior
+    all the same (by default her own, from her records: :mod:`goatlab.herd.goat_prior`)."""
+    p.add_argument("--no-goat-prior", action="store_true",
+                   help="with --herd and a goat: do not fit under her own shape prior from her earlier good records "
+                   "(the default), but under --breed's or the population's")  # fmt: skip
+
+
+def shape_prior_for(args: argparse.Namespace, herd: HerdTarget | None, source: str | None, quiet: bool) -> ShapePrior:
+    """The shape prior a fit of ``source`` runs under (:func:`goatlab.herd.goat_prior.choose_prior`):
+    the goat's own from the herd file (the goat ``herd`` names for ``source``, at ``--date`` or now),
+    with ``--breed``'s, else the population's, as the fallback of a goat with no usable record;
+    unless ``quiet``, a note line says which and why. ``source`` None (a dataset of many goats), no
+    herd or ``--no-goat-prior``: ``--breed``'s or the population's."""
+    from goatlab.herd.goat_prior import choose_prior
+
+    goat_id = None
+    if herd is not None and source is not None and not args.no_goat_prior:
+        goat_id = (herd.goats.get(source) or herd.rule.info_for(source)).goat_id
+    choice = choose_prior(model_data(args.model), args.breed, None if herd is None else herd.path, goat_id,
+                          None if herd is None else herd.when, args.model or "the shipped model")  # fmt: skip
+    if choice.note is not None and not quiet:
+        print(f"note: {choice.note}")
+    return choice.prior
 
 
 def add_result_options(p: argparse.ArgumentParser, json_help: str, stages_help: str | None = None) -> None:

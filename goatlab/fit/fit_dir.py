@@ -9,6 +9,10 @@ A fit folder holds::
                             "seconds": s, "loss": last, "terms": {term: last weighted value},
                             "history": [loss of each iteration]}}]}
                ("stages" is optional: fits written before it have none)
+               optional too: "shape_space": the model's shape-space id (ModelData.shape_space_id: whose
+               space the betas are in), "shape_cov": [[K+1 x K+1]] the posterior covariance of (betas, log
+               scale) (a single-view fit's Laplace approximation; the betas in that space's
+               standard-normal units, the scale as its natural log; registrations give none)
     posed.ply  the fitted mesh in the input's frame, metres
     rest.ply   the same goat returned to the standing rest pose (inverse LBS), on the model's topology,
                metres, in the model's canonical frame (+X to the head, +Z up)
@@ -66,6 +70,8 @@ class FitResult:
     measurements: Measurements | None = None  # of rest.ply, millimetres
     quality: dict[str, Any] = dataclasses.field(default_factory=dict)  # flags and figures of merit
     stages: list[dict[str, Any]] | None = None  # the stages run, each with its "run" (None: not recorded)
+    shape_space: str | None = None  # ModelData.shape_space_id of the model fitted (None: not recorded)
+    shape_cov: np.ndarray | None = None  # (K + 1, K + 1) posterior covariance of (betas, log scale) (None: none)
 
     def to_json_dict(self) -> dict[str, Any]:
         """The ``fit.json`` content."""
@@ -81,6 +87,8 @@ class FitResult:
             "quality": _plain(self.quality),
             "source": dataclasses.asdict(self.source),
             **({} if self.stages is None else {"stages": _plain(self.stages)}),
+            **({} if self.shape_space is None else {"shape_space": self.shape_space}),
+            **({} if self.shape_cov is None else {"shape_cov": np.asarray(self.shape_cov, dtype=float).tolist()}),
         }
 
     @classmethod
@@ -111,8 +119,16 @@ class FitResult:
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not np.isfinite(scale) or scale <= 0:
             raise GoatlabInputError(f"{source}: 'scale' must be a positive number, got {scale!r}")
         m = data.get("measurements")
+        betas = _array(data["betas"], (-1,), "betas", source)
+        space = data.get("shape_space")
+        if space is not None and not isinstance(space, str):
+            raise GoatlabInputError(f"{source}: 'shape_space' must be a string or absent")
+        cov = None if data.get("shape_cov") is None else _array(data["shape_cov"], (len(betas) + 1, len(betas) + 1),
+                                                                "shape_cov", source)  # fmt: skip
+        if cov is not None and not np.allclose(cov, cov.T, atol=1e-9 * max(1.0, float(np.abs(cov).max()))):
+            raise GoatlabInputError(f"{source}: 'shape_cov' must be symmetric")
         return cls(
-            betas=_array(data["betas"], (-1,), "betas", source),
+            betas=betas,
             pose=_array(data["pose"], (-1, 3), "pose", source),
             transl=_array(data["transl"], (3,), "transl", source),
             scale=float(scale),
@@ -122,6 +138,8 @@ class FitResult:
             measurements=None if m is None else Measurements.from_json_dict(m, f"{source}: measurements"),
             quality=dict(data.get("quality", {})),
             stages=None if stages is None else [dict(s) for s in stages],
+            shape_space=space,
+            shape_cov=cov,
         )
 
 

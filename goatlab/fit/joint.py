@@ -176,9 +176,9 @@ def fit_sequence_shape(
     # One shape, one set of measures: every keyframe's std is the joint one (the residual of the
     # frames together).
     chamfer = float(np.median([f.metrics["chamfer"] for f in fits]))
-    std = fitter.measurement_std(shared, chamfer)
+    unsure = fitter.shape_uncertainty(shared, chamfer)
     for f in fits:
-        f.std = dict(std)
+        f.std, f.shape_cov = dict(unsure.std), unsure.shape_cov
     return SequenceShape([k.name for k in keyframes], fits, log, time.perf_counter() - t0)
 
 

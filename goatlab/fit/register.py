@@ -235,7 +235,8 @@ def register_scan(
     timings["total"] = time.perf_counter() - t0
     return Registration(params=params, posed_vertices=posed, rest_vertices=rest, faces=np.asarray(model.data.f),
                         initial=sim, stages=logs, metrics=metrics, quality=grade(metrics, REGISTRATION_BANDS),
-                        timings_s=timings, measurements=measurements, shape_prior=model.shape_prior.name)  # fmt: skip
+                        timings_s=timings, measurements=measurements, shape_prior=model.shape_prior.name,
+                        shape_space=model.data.shape_space_id())  # fmt: skip
 
 
 def scan_metrics(

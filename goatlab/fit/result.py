@@ -37,6 +37,8 @@ class ModelFit:
     measurements: Measurements  # of rest_vertices, mm
     std: dict[str, float] = dataclasses.field(default_factory=dict)  # per-measure standard deviation, mm; {}: none
     shape_prior: str = "population"  # the shape prior fitted under (goatlab.model.pca.ShapePrior.name)
+    shape_space: str | None = None  # the model's shape-space id (ModelData.shape_space_id)
+    shape_cov: np.ndarray | None = None  # (K + 1, K + 1) posterior covariance of (betas, log scale); None: none
 
     def extra_quality(self) -> dict:
         """What this kind of fit adds to ``fit.json``'s quality besides the flag, reasons and stages."""
@@ -50,7 +52,7 @@ class ModelFit:
                    "stages": [s.summary() for s in self.stages]}  # fmt: skip
         return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["transl"]), p["scale"],
                          source, self.metrics, self.timings_s, self.measurements, quality,
-                         [s.to_json() for s in self.stages])  # fmt: skip
+                         [s.to_json() for s in self.stages], self.shape_space, self.shape_cov)  # fmt: skip
 
     def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
         """Write the fit folder of :mod:`goatlab.fit.fit_dir` (``fit.json`` last); with a ``std``,

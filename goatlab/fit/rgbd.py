@@ -36,6 +36,7 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model.goat_model import GoatModel
+from goatlab.model.pca import ShapePrior
 
 if TYPE_CHECKING:
     from goatlab.fit.keypoints2d import Keypoints2D
@@ -134,12 +135,15 @@ class NextFit:
 class FrameFitter:
     """Fits frames with one model: holds the vertex subset and the measurement Jacobian, so a sequence
     pays for them once. ``search_headings``: every cold fit tries all of
-    :data:`goatlab.fit.stages.HEADINGS_DEG` (the default guesses the heading from the outline: :meth:`place`)."""
+    :data:`goatlab.fit.stages.HEADINGS_DEG` (the default guesses the heading from the outline: :meth:`place`).
+    ``shape_prior``: fit under this prior (a goat's own, :mod:`goatlab.herd.goat_prior`) instead of the
+    model's."""
 
     def __init__(self, model: GoatModel, stages: Sequence[Stage] = RGBD_STAGES, track: Stage = TRACK_STAGE,
                  subset_vertices: int = SUBSET_VERTICES, track_vertices: int = TRACK_SUBSET_VERTICES,
-                 search_headings: bool = False) -> None:  # fmt: skip
-        self.model = model
+                 search_headings: bool = False, shape_prior: ShapePrior | None = None) -> None:  # fmt: skip
+        self.model = model if shape_prior is None else model.with_shape_prior(shape_prior)
+        model = self.model
         self.search_headings = search_headings
         self.goat = SubsetGoat(model, spread_vertices(model, subset_vertices))
         self.forward = subset_forward(self.goat)
@@ -276,7 +280,7 @@ class FrameFitter:
         if shape_free or not isinstance(last, RGBDFit):
             return result(None)
         fit = result(last.measurements)
-        fit.std = dict(last.std)
+        fit.std, fit.shape_cov = dict(last.std), last.shape_cov
         return fit
 
     def place(self, obs: Observation, terms: FrameTerms, callback: Callback | None = None) -> Placed:
@@ -345,15 +349,15 @@ class FrameFitter:
         else:
             metrics = frame_metrics(obs, posed, self.model.data.f)
         frames = [(params, terms)] if frames is None else frames
-        std = ({key: float("nan") for key in MEASUREMENT_KEYS} if quick or not frames
-               else self.measurement_std(frames, metrics["chamfer"]))  # fmt: skip
+        unsure = (uncertainty.ShapeUncertainty({key: float("nan") for key in MEASUREMENT_KEYS}, None)
+                  if quick or not frames else self.shape_uncertainty(frames, metrics["chamfer"]))  # fmt: skip
         timings["metrics"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
         return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),
                        stages=logs, metrics=metrics, quality=grade(metrics, FRAME_BANDS), timings_s=timings,
-                       measurements=measurements, std=std, ground=obs.ground, centroid=obs.points.mean(axis=0),
-                       shape_prior=self.model.shape_prior.name)  # fmt: skip
-
+                       measurements=measurements, std=unsure.std, ground=obs.ground, centroid=obs.points.mean(axis=0),
+                       shape_prior=self.model.shape_prior.name, shape_space=self.model.data.shape_space_id(),
+                       shape_cov=unsure.shape_cov)  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:
         """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat
@@ -362,12 +366,19 @@ class FrameFitter:
             self._dm = uncertainty.measurement_jacobian(self.model.data)
         return self._dm
 
+    def shape_uncertainty(
+        self, frames: Sequence[tuple[FitParams, FrameTerms]], chamfer_mm: float,
+        model_error: dict[str, float] | None = None,
+    ) -> uncertainty.ShapeUncertainty:  # fmt: skip
+        """The measures' std (mm) and the betas' posterior of a shape seen in ``frames`` (one, or a
+        sequence's keyframes sharing their betas and scale), whose fit left ``chamfer_mm`` of residual,
+        on this fitter's subset (:func:`goatlab.fit.uncertainty.shape_uncertainty`)."""
+        dm = self.measurement_jacobian()
+        return uncertainty.shape_uncertainty(self.goat, frames, chamfer_mm, dm, model_error)
+
     def measurement_std(
         self, frames: Sequence[tuple[FitParams, FrameTerms]], chamfer_mm: float,
         model_error: dict[str, float] | None = None,
     ) -> dict[str, float]:  # fmt: skip
-        """Standard deviation (mm) of each measure of a shape seen in ``frames`` (one, or a sequence's
-        keyframes sharing their betas and scale), whose fit left ``chamfer_mm`` of residual, on this
-        fitter's subset (:func:`goatlab.fit.uncertainty.measurement_std`)."""
-        dm = self.measurement_jacobian()
-        return uncertainty.measurement_std(self.goat, frames, chamfer_mm, dm, model_error)
+        """Standard deviation (mm) of each measure (:meth:`shape_uncertainty`'s ``std``)."""
+        return self.shape_uncertainty(frames, chamfer_mm, model_error).std

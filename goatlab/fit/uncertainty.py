@@ -8,6 +8,7 @@ depth residuals' (P, K + 1) in metres per unit, for K betas and P point-to-plane
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -28,6 +29,7 @@ from goatlab.model.model_file import ModelData
 MODEL_ERROR_MM = {"body_length": 10.5, "body_height": 6.0, "hip_height": 10.5, "chest_width": 16.5,
                   "hip_width": 17.5, "chest_girth": 28.5}  # fmt: skip
 TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)
+LOG_SCALE_SD = 0.05  # the posterior's prior on the log scale: size belongs to the shape space (scale_to_one)
 
 
 def measurement_jacobian(data: ModelData) -> np.ndarray:
@@ -39,27 +41,23 @@ def measurement_jacobian(data: ModelData) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def measurement_std(
-    goat: SubsetGoat, frames: Sequence[tuple[FitParams, FrameTerms]], chamfer_mm: float, dm: np.ndarray,
-    model_error: dict[str, float] | None = None,
-) -> dict[str, float]:  # fmt: skip
-    """Standard deviation (mm) of each measure of a shape seen in ``frames`` (one, or a sequence's
-    keyframes sharing their betas and scale) on ``goat``'s subset, whose fit left ``chamfer_mm`` of
-    residual; ``dm`` the measurement Jacobian (:func:`measurement_jacobian`).
+@dataclasses.dataclass(frozen=True)
+class ShapeUncertainty:
+    """How sure a fit's shape is: the measures' standard deviation and the betas' posterior."""
 
-    Two parts in quadrature: the Laplace approximation over (betas, log scale) given the depth
-    residuals of every frame (their own RMS as the noise) and the model's shape prior (N(0, I), or a
-    breed's covariance); and what
-    the views cannot tell, the measured model error (:data:`MODEL_ERROR_MM`, or ``model_error``),
-    grown in proportion to the residual past :data:`TYPICAL_CHAMFER_MM`: a goat the shape space
-    cannot express leaves a larger residual, and its measures are off by more.
-    """
+    std: dict[str, float]  # measure -> sd, mm (NaN for every measure when no frame had enough pairs)
+    shape_cov: np.ndarray | None  # (K + 1, K + 1) the Laplace posterior covariance of (betas, log scale)
+
+
+def shape_information(goat: SubsetGoat, frames: Sequence[tuple[FitParams, FrameTerms]]) -> np.ndarray | None:
+    """(K + 1, K + 1) the Laplace posterior's information over (betas, log scale): the model's shape
+    prior (``goat.model.shape_prior.information``: N(0, I), a breed's, a goat's own) and 5 % on the
+    log scale, plus each frame's depth residuals (their own RMS as the noise); None when no frame
+    has 20 point-to-plane pairs."""
     k = goat.model.num_betas
-    model_error = MODEL_ERROR_MM if model_error is None else model_error
-    misfit = max(1.0, chamfer_mm / TYPICAL_CHAMFER_MM) if np.isfinite(chamfer_mm) else np.inf
-    info = np.zeros((k + 1, k + 1))  # the prior's information: the shape's, and 5 % on the log scale
+    info = np.zeros((k + 1, k + 1))
     info[:k, :k] = goat.model.shape_prior.information(k)
-    info[k, k] = 1 / 0.05**2
+    info[k, k] = 1 / LOG_SCALE_SD**2
     used = 0
     for params, terms in frames:
         pairs = terms.s2m
@@ -69,10 +67,40 @@ def measurement_std(
         noise = max(float(np.sqrt((r**2).mean())), 1e-3)
         info += jac.T @ jac / noise**2
         used += 1
-    if not used:
-        return {key: float("nan") for key in MEASUREMENT_KEYS}
-    var = np.einsum("mi,ij,mj->m", dm, np.linalg.inv(info), dm)
-    return {key: float(np.sqrt(v + (model_error[key] * misfit) ** 2)) for key, v in zip(MEASUREMENT_KEYS, var)}
+    return info if used else None
+
+
+def shape_uncertainty(
+    goat: SubsetGoat, frames: Sequence[tuple[FitParams, FrameTerms]], chamfer_mm: float, dm: np.ndarray,
+    model_error: dict[str, float] | None = None,
+) -> ShapeUncertainty:  # fmt: skip
+    """The measures' std and the betas' posterior of a shape seen in ``frames`` (one, or a sequence's
+    keyframes sharing their betas and scale) on ``goat``'s subset, whose fit left ``chamfer_mm`` of
+    residual; ``dm`` the measurement Jacobian (:func:`measurement_jacobian`).
+
+    The std has two parts in quadrature: the Laplace approximation (:func:`shape_information`) mapped
+    through ``dm``; and what the views cannot tell, the measured model error
+    (:data:`MODEL_ERROR_MM`, or ``model_error``), grown in proportion to the residual past
+    :data:`TYPICAL_CHAMFER_MM`: a goat the shape space cannot express leaves a larger residual, and
+    its measures are off by more. A tighter shape prior (a goat's own) shrinks the first part only.
+    """
+    model_error = MODEL_ERROR_MM if model_error is None else model_error
+    misfit = max(1.0, chamfer_mm / TYPICAL_CHAMFER_MM) if np.isfinite(chamfer_mm) else np.inf
+    info = shape_information(goat, frames)
+    if info is None:
+        return ShapeUncertainty({key: float("nan") for key in MEASUREMENT_KEYS}, None)
+    cov = np.linalg.inv(info)
+    var = np.einsum("mi,ij,mj->m", dm, cov, dm)
+    std = {key: float(np.sqrt(v + (model_error[key] * misfit) ** 2)) for key, v in zip(MEASUREMENT_KEYS, var)}
+    return ShapeUncertainty(std, 0.5 * (cov + cov.T))
+
+
+def measurement_std(
+    goat: SubsetGoat, frames: Sequence[tuple[FitParams, FrameTerms]], chamfer_mm: float, dm: np.ndarray,
+    model_error: dict[str, float] | None = None,
+) -> dict[str, float]:  # fmt: skip
+    """Standard deviation (mm) of each measure (:func:`shape_uncertainty`'s ``std``)."""
+    return shape_uncertainty(goat, frames, chamfer_mm, dm, model_error).std
 
 
 def residual_jacobian(goat: SubsetGoat, params: FitParams, pairs: Pairs) -> tuple[np.ndarray, np.ndarray]:

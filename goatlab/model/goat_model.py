@@ -52,13 +52,18 @@ class GoatModel(nn.Module):
         use_posedirs: apply pose blend shapes when the model file has them.
         breed: fit with this breed's shape prior (the model file's ``breed_*`` fields; refused in one
             line if the file has none of that name); None: the population's, N(0, I).
+        shape_prior: a ready prior instead (a goat's own, :mod:`goatlab.herd.goat_prior`); not with
+            ``breed``. Its mean and covariance must cover the model's K components.
     """
 
     def __init__(self, data: ModelData, dtype: torch.dtype = torch.float32, use_posedirs: bool = True,
-                 breed: str | None = None) -> None:  # fmt: skip
+                 breed: str | None = None, shape_prior: ShapePrior | None = None) -> None:  # fmt: skip
         super().__init__()
         self.data = data
-        self.shape_prior = ShapePrior.of_model(data, breed)
+        if shape_prior is not None and breed is not None:
+            raise ValueError("give a breed or a ready shape prior, not both")
+        self.shape_prior = ShapePrior.of_model(data, breed) if shape_prior is None else shape_prior
+        self.shape_prior.check_covers(data.num_betas)
         self.joint_names: tuple[str, ...] = tuple(str(n) for n in data.joint_names)
         self.landmark_names: tuple[str, ...] = tuple(str(n) for n in data.landmark_names)
         self.keypoint_names: tuple[str, ...] = tuple(str(n) for n in data.keypoint_names)
@@ -88,6 +93,10 @@ class GoatModel(nn.Module):
     def load(cls, path: str | os.PathLike | None = None, **kwargs) -> GoatModel:
         """Load a model file (the shipped template when ``path`` is None)."""
         return cls(load_model(DEFAULT_MODEL_PATH if path is None else path), **kwargs)
+
+    def with_shape_prior(self, prior: ShapePrior) -> GoatModel:
+        """The same model (its arrays, dtype and pose blend shapes) under another shape prior."""
+        return GoatModel(self.data, self.v_template.dtype, self.posedirs is not None, shape_prior=prior)
 
     @property
     def num_betas(self) -> int:

@@ -18,6 +18,7 @@ values and index ranges, and that the mean shape is goat-sized in metres.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import os
 import zipfile
@@ -83,6 +84,17 @@ class ModelData:
     @property
     def num_betas(self) -> int:
         return int(self.shapedirs.shape[2])
+
+    def shape_space_id(self) -> str:
+        """The shape space's identity: 16 hex digits of the SHA-256 of the template, the faces and the
+        shape directions (float64 / int64 bytes). Two models of one id give the same betas the same
+        rest shape; a fit records it (``fit.json``'s ``shape_space``) so that a later fit can tell
+        whether a record's betas are in its own space (:mod:`goatlab.herd.goat_prior`)."""
+        h = hashlib.sha256()
+        for a in (self.v_template.astype(np.float64), self.f.astype(np.int64), self.shapedirs.astype(np.float64)):
+            h.update(str(a.shape).encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:16]
 
     @property
     def breeds(self) -> tuple[str, ...]:

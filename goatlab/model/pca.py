@@ -55,7 +55,7 @@ class ShapePrior:
     marginal over the first K'.
     """
 
-    name: str = "population"  # "population", or "breed:<name>"
+    name: str = "population"  # "population", "breed:<name>", or "goat:<id> (...)" (goatlab.herd.goat_prior)
     mean: np.ndarray | None = None  # (K,)
     cov: np.ndarray | None = None  # (K, K), symmetric positive definite
 
@@ -66,6 +66,16 @@ class ShapePrior:
             return cls()
         mean, cov = data.breed_prior(breed, source)
         return cls(f"breed:{breed}", mean, cov)
+
+    def check_covers(self, k: int) -> None:
+        """Refuse (ValueError) a prior of fewer than ``k`` components, or a mean and covariance that
+        disagree in size: a model of K components needs a prior over all K."""
+        if self.mean is None and self.cov is None:
+            return
+        if self.mean is None or self.cov is None or self.cov.shape != (len(self.mean), len(self.mean)):
+            raise ValueError(f"shape prior {self.name!r}: a mean (K,) and a covariance (K, K) go together")
+        if len(self.mean) < k:
+            raise ValueError(f"shape prior {self.name!r} covers {len(self.mean)} components, the model has {k}")
 
     def centre(self, k: int) -> np.ndarray:
         """(k,) the prior's mean of the first ``k`` coefficients."""

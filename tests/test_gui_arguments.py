@@ -34,6 +34,9 @@ def no_server(monkeypatch) -> None:
     (["annotate", "{folder}/none"], "{folder}/none"),
     (["rig", "--model", "{folder}"], "{folder}: a folder, not a model file"),
     (["rig", "--model", "{file}"], "{file}: not a readable .npz model file"),
+    (["live", "--breed", "nubian"], "goat_model.npz: unknown breed 'nubian'; the model knows saanen_adult"),
+    (["live", "--goat", " ", "--herd", "{folder}/herd.sqlite"], "goat ID ' ': expected 1-64 printable characters"),
+    (["live", "--herd", "{file}"], "{file}: not a goatlab herd file"),
 ])  # fmt: skip
 def test_a_path_of_the_wrong_kind_is_refused_before_serving(argv, named, no_server, tmp_path, capsys) -> None:
     file, folder = tmp_path / "a_file.txt", tmp_path / "a_folder"

@@ -4,6 +4,7 @@
 - :mod:`goatlab.herd.goat_ids`: which goat a source shows (typed, a file-name pattern, ear tags);
 - :mod:`goatlab.herd.targets`: where a measuring command records (the file, the goat rule, the date);
 - :mod:`goatlab.herd.fits`: the record of a fit folder;
+- :mod:`goatlab.herd.goat_prior`: a goat's own shape prior from her good records;
 - :mod:`goatlab.herd.reference`: the breed's reference range by age;
 - :mod:`goatlab.herd.report`: growth charts; :mod:`goatlab.herd.export`: CSV.
 """

@@ -15,11 +15,12 @@ left the caller's fallback prior (the breed's or the population's) is kept, with
 
 Each record's shape in this model's space (standard-normal betas, ``K`` of them):
 
-- the mean: the record's betas when ``fit.json``'s ``shape_space`` is this model's
+- the mean: a single-view fit's betas when ``fit.json``'s ``shape_space`` is this model's
   (:meth:`goatlab.model.model_file.ModelData.shape_space_id`), with the fit's global scale folded
   in (the least-squares betas of ``scale * (template + shapedirs @ betas)``: equal to the betas at
-  scale 1); else (another space of the same topology, or a fit from before ``shape_space`` was
-  recorded) its ``rest.ply`` rigidly aligned (no scaling: the size is the goat's) and projected
+  scale 1); else (a registration, whose detail stage moved her surface past the space so that its
+  betas are not her shape; another space of the same topology; a fit from before ``shape_space``
+  was recorded) its ``rest.ply`` rigidly aligned (no scaling: the size is the goat's) and projected
   (:func:`goatlab.fit.shape_space.project_betas`), the two solved together (:func:`project_aligned`);
 - the covariance: the fit's posterior (``fit.json``'s ``shape_cov`` over betas and log scale,
   single-view fits) carried through the folding of the scale, in this space only; plus a floor for what the fit does not see,
@@ -187,7 +188,10 @@ def record_shape(record: HerdRecord, model: ModelData, when: str) -> RecordShape
     k = model.num_betas
     floor_mm = REGISTRATION_SHAPE_MM if record.command in REGISTRATION_COMMANDS else SINGLE_VIEW_SHAPE_MM
     cov = np.diag(component_var(model, floor_mm))
-    if fit.shape_space == model.shape_space_id() and len(fit.betas) == k:
+    # A registration's betas are not her shape: its detail stage moved the surface past the space,
+    # so her registered surface is projected (the closest shape the space holds); a single-view
+    # fit's betas are, and carry their posterior.
+    if record.command not in REGISTRATION_COMMANDS and fit.shape_space == model.shape_space_id() and len(fit.betas) == k:
         # scale * (template + shapedirs @ b) = template + shapedirs @ (scale b + (scale - 1) c) + what
         # the space cannot hold, c the betas of the template itself: the scale folded in
         c = project_betas(model, 2.0 * model.v_template.astype(np.float64))

@@ -88,7 +88,7 @@ def test_a_free_scale_moves_the_log_scale_and_nothing_else() -> None:
     stage = Stage("size", ("scale",), {"landmark": 1.0}, lr=0.05, max_iters=30, match_every=1000)
     log, params = _run(stage, lambda p: (p.log_scale[0, 0] - 0.5) ** 2 + (p.transl**2).sum())
     assert float(params.log_scale[0, 0]) > 0.2 and float(params.transl.abs().max()) == 0.0
-    assert set(params.tensors()) == {"orient", "pose", "transl", "log_scale", "betas", "displacements"}
+    assert set(params.tensors()) == {"orient", "pose", "transl", "log_scale", "betas", "displacements", "detail"}
     as_json = params.to_json()
     assert as_json["transl"] == [0.0, 0.0, 0.0] and as_json["scale"] == pytest.approx(float(params.log_scale.exp()))
 

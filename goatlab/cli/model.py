@@ -63,11 +63,11 @@ def cmd_model_add_breeds(args: argparse.Namespace) -> None:
 def cmd_register(args: argparse.Namespace) -> None:
     from goatlab.fit.batch import Job, discover_scans, run_batch
     from goatlab.fit.register import register_files, register_job
-    from goatlab.fit.stages import PARAMETERS, REGISTRATION_STAGES, REGISTRATION_TERMS
+    from goatlab.fit.stages import REGISTRATION_PARAMETERS, REGISTRATION_STAGES, REGISTRATION_TERMS
 
     stages = REGISTRATION_STAGES
     if args.stages:  # a bad stage file is refused before any work
-        stages = read_stages(args.stages, REGISTRATION_TERMS, PARAMETERS, args.model)
+        stages = read_stages(args.stages, REGISTRATION_TERMS, REGISTRATION_PARAMETERS, args.model)
     src, out = Path(args.scan), Path(args.out)
     if not src.exists():
         raise GoatlabInputError(f"{src}: no such scan or dataset")

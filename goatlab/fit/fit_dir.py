@@ -9,6 +9,10 @@ A fit folder holds::
                             "seconds": s, "loss": last, "terms": {term: last weighted value},
                             "history": [loss of each iteration]}}]}
                ("stages" is optional: fits written before it have none)
+               and, for a single-view fit with a detail stage, "detail": [M] the coefficients of the
+               model's detail basis (goatlab.model.detail_basis: smooth mirrored fields along the
+               template's normals, 1 cm RMS over the trunk, neck and upper legs each); the rest
+               surface is then the model's at the betas plus that displacement (absent: none)
     posed.ply  the fitted mesh in the input's frame, metres
     rest.ply   the same goat returned to the standing rest pose (inverse LBS), on the model's topology,
                metres, in the model's canonical frame (+X to the head, +Z up)
@@ -66,6 +70,7 @@ class FitResult:
     measurements: Measurements | None = None  # of rest.ply, millimetres
     quality: dict[str, Any] = dataclasses.field(default_factory=dict)  # flags and figures of merit
     stages: list[dict[str, Any]] | None = None  # the stages run, each with its "run" (None: not recorded)
+    detail: np.ndarray | None = None  # (M,) detail coefficients (goatlab.model.detail_basis); None: none
 
     def to_json_dict(self) -> dict[str, Any]:
         """The ``fit.json`` content."""
@@ -81,6 +86,7 @@ class FitResult:
             "quality": _plain(self.quality),
             "source": dataclasses.asdict(self.source),
             **({} if self.stages is None else {"stages": _plain(self.stages)}),
+            **({} if self.detail is None else {"detail": np.asarray(self.detail, dtype=float).tolist()}),
         }
 
     @classmethod
@@ -122,6 +128,7 @@ class FitResult:
             measurements=None if m is None else Measurements.from_json_dict(m, f"{source}: measurements"),
             quality=dict(data.get("quality", {})),
             stages=None if stages is None else [dict(s) for s in stages],
+            detail=None if data.get("detail") is None else _array(data["detail"], (-1,), "detail", source),
         )
 
 

@@ -32,7 +32,7 @@ from goatlab.eval.frame_metrics import OCCLUDED_M
 from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss
 from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import UNIT, FitParams
-from goatlab.fit.priors import CollisionModel, Priors
+from goatlab.fit.priors import CollisionModel, Priors, detail_terms
 from goatlab.fit.stages import Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput
 
@@ -178,6 +178,8 @@ class FrameTerms:
         if w("scale_to_one"):  # size belongs to the shape space; the scale only helps the first placement
             terms["scale_to_one"] = (params.log_scale**2).sum() / UNIT**2
         terms.update(self.priors.terms(stage, params.full_pose(), params.betas, out.vertices, out.joints))
+        if (w("detail_size") or w("detail_smooth")) and params.detail.shape[1]:
+            terms.update(detail_terms(params.detail, self.goat.model.detail_basis.eigenvalues))
         return terms
 
 
@@ -208,6 +210,7 @@ def subset_forward(goat: SubsetGoat):
 
     def forward(params: FitParams, stage: Stage) -> SubsetOutput:
         k = goat.model.num_betas if stage.num_betas is None else stage.num_betas
-        return goat(params.betas[:, :k], params.full_pose(), params.transl, params.scale())
+        detail = params.detail if params.uses_detail() else None
+        return goat(params.betas[:, :k], params.full_pose(), params.transl, params.scale(), detail)
 
     return forward

@@ -114,9 +114,10 @@ class SequenceShape:
         return self.names[i], self.fits[i]
 
 
-def stack_params(params: Sequence[FitParams]) -> FitParams:
+def stack_params(params: Sequence[FitParams], detail: torch.Tensor | None = None) -> FitParams:
     """The frames' parameters as one: orient (F, 3), pose (F, J - 1, 3), transl (F, 3) per frame;
-    betas (1, K) and log scale (1, 1) shared, started from the frames' means."""
+    betas (1, K) and log scale (1, 1) shared, started from the frames' means; the detail coefficients
+    (1, M) shared, ``detail`` (default: the first frame's)."""
     return FitParams(
         orient=torch.cat([p.orient for p in params]).detach().clone(),
         pose=torch.cat([p.pose for p in params]).detach().clone(),
@@ -124,13 +125,14 @@ def stack_params(params: Sequence[FitParams]) -> FitParams:
         log_scale=torch.stack([p.log_scale for p in params]).mean(dim=0).detach().clone(),
         betas=torch.stack([p.betas for p in params]).mean(dim=0).detach().clone(),
         displacements=params[0].displacements.new_zeros(1, 0, 3),
+        detail=(params[0].detail if detail is None else detail).detach().clone(),
     )
 
 
 def frame_params(joint: FitParams, i: int, displacements: torch.Tensor | None = None) -> FitParams:
     """Frame ``i`` of :func:`stack_params`'s parameters (views: gradients reach the joint tensors)."""
     return FitParams(joint.orient[i:i + 1], joint.pose[i:i + 1], joint.transl[i:i + 1], joint.log_scale, joint.betas,
-                     joint.displacements if displacements is None else displacements)  # fmt: skip
+                     joint.displacements if displacements is None else displacements, joint.detail)  # fmt: skip
 
 
 def fit_sequence_shape(
@@ -140,7 +142,9 @@ def fit_sequence_shape(
 
     Each keyframe starts from its own fit's pose; the shared shape from the mean of their shapes.
     The loss is the mean over the frames of each frame's weighted single-view terms, so the shape
-    prior weighs as it does on one frame.
+    prior weighs as it does on one frame. The detail (:mod:`goatlab.model.detail_basis`) is not
+    refitted: every keyframe keeps that of the keyframe whose own fit left the least chamfer (a
+    sequence's tracked frames share their cold fit's, like its betas).
 
     Raises:
         ValueError: no keyframe.
@@ -150,12 +154,14 @@ def fit_sequence_shape(
     t0 = time.perf_counter()
     n = len(keyframes)
     terms = [FrameTerms(fitter.goat, k.observation) for k in keyframes]
-    joint = stack_params([k.fit.params for k in keyframes])
+    best = min(keyframes, key=lambda k: k.fit.metrics["chamfer"])
+    joint = stack_params([k.fit.params for k in keyframes], best.fit.params.detail)
+    detail = joint.detail.expand(n, -1) if joint.uses_detail() else None
 
     def forward(params: FitParams, st: Stage) -> SubsetOutput:
         k = fitter.model.num_betas if st.num_betas is None else st.num_betas
         return fitter.goat(params.betas[:, :k].expand(n, -1), params.full_pose(), params.transl,
-                           params.scale().expand(n, 1))  # fmt: skip
+                           params.scale().expand(n, 1), detail)  # fmt: skip
 
     def frame_terms(out: SubsetOutput, params: FitParams, st: Stage, refresh: bool) -> dict[str, torch.Tensor]:
         total: dict[str, torch.Tensor] = {}

@@ -34,7 +34,9 @@ class FitParams:
     """Leaf tensors of one goat's fit (batch of one).
 
     ``orient`` is the pelvis rotation (axis-angle, model to output frame), ``pose`` the other joints,
-    ``log_scale`` the log of the uniform scale, ``displacements`` the rest-pose offsets (metres).
+    ``log_scale`` the log of the uniform scale, ``displacements`` the rest-pose offsets (metres, a
+    registration's), ``detail`` the coefficients of the model's detail basis (a single-view fit's
+    smooth rest-pose offsets along the normals, :mod:`goatlab.model.detail_basis`; (1, 0): none).
     """
 
     orient: Tensor  # (1, 3)
@@ -43,21 +45,25 @@ class FitParams:
     log_scale: Tensor  # (1, 1)
     betas: Tensor  # (1, K)
     displacements: Tensor  # (1, N, 3) metres
+    detail: Tensor = dataclasses.field(default_factory=lambda: torch.zeros(1, 0))  # (1, M), 1 cm RMS each
 
     @classmethod
-    def zeros(cls, model: GoatModel) -> FitParams:
+    def zeros(cls, model: GoatModel, detail: bool = False) -> FitParams:
         """The rest pose at the origin, unit scale, no displacements, and the betas at the shape prior's
-        mean (zero under the population prior)."""
+        mean (zero under the population prior); ``detail``: with the model's M detail coefficients
+        (zero; building its basis), else none."""
         z = model.v_template.new_zeros
         prior = model.shape_prior
         betas = z(1, model.num_betas) if prior.mean is None else \
             torch.as_tensor(prior.centre(model.num_betas), dtype=model.v_template.dtype)[None]  # fmt: skip
-        return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), betas, z(1, model.num_vertices, 3))
+        return cls(z(1, 3), z(1, model.num_joints - 1, 3), z(1, 3), z(1, 1), betas, z(1, model.num_vertices, 3),
+                   z(1, model.num_detail if detail else 0))  # fmt: skip
 
     @classmethod
-    def from_similarity(cls, model: GoatModel, sim: Similarity) -> FitParams:
-        """The mean goat placed by ``sim`` (model -> output frame; the root rotates about the pelvis joint)."""
-        p = cls.zeros(model)
+    def from_similarity(cls, model: GoatModel, sim: Similarity, detail: bool = False) -> FitParams:
+        """The mean goat placed by ``sim`` (model -> output frame; the root rotates about the pelvis
+        joint); ``detail`` as :meth:`zeros`."""
+        p = cls.zeros(model, detail)
         j0 = (model.J_regressor[0] @ model.v_template).double().numpy()
         t = sim.translation - sim.scale * j0 + sim.scale * sim.rotation @ j0
         p.orient[:] = torch.as_tensor(Rotation.from_matrix(sim.rotation).as_rotvec(), dtype=p.orient.dtype)
@@ -77,22 +83,40 @@ class FitParams:
     def scale(self) -> Tensor:
         return self.log_scale.exp()
 
+    def uses_detail(self) -> bool:
+        """Whether the detail coefficients move the surface: some are not zero, or they are being fitted."""
+        d = self.detail
+        return d.shape[1] > 0 and (d.requires_grad or bool(d.detach().any()))
+
+    def rest_offsets(self, model: GoatModel) -> Tensor | None:
+        """(1, N, 3) metres: the rest-pose displacements and the detail's together (None: neither)."""
+        d = self.displacements if self.displacements.shape[1] == model.num_vertices else None
+        if self.uses_detail():
+            dd = model.detail_displacements(self.detail)
+            d = dd if d is None else d + dd
+        return d
+
     def forward(self, model: GoatModel, num_betas: int | None = None) -> GoatOutput:
+        """The model at these parameters on the whole mesh (the detail's displacement included)."""
         k = model.num_betas if num_betas is None else num_betas
-        return model(self.betas[:, :k], self.full_pose(), self.transl, self.scale(), self.displacements)
+        return model(self.betas[:, :k], self.full_pose(), self.transl, self.scale(), self.rest_offsets(model))
 
     def copy(self) -> FitParams:
         return FitParams(**{f.name: getattr(self, f.name).detach().clone() for f in dataclasses.fields(self)})
 
     def to_json(self) -> dict:
         """Parameters of ``fit.json`` under its names: betas, pose (J, 3), transl, scale (the scale itself,
-        not its log; see :meth:`goatlab.fit.result.ModelFit.fit_result`)."""
-        return {
+        not its log; see :meth:`goatlab.fit.result.ModelFit.fit_result`), and detail (M,) when the fit
+        has detail coefficients."""
+        out = {
             "betas": self.betas[0].tolist(),
             "pose": self.full_pose()[0].tolist(),
             "transl": self.transl[0].tolist(),
             "scale": float(self.scale()[0, 0]),
         }
+        if self.detail.shape[1]:
+            out["detail"] = self.detail[0].tolist()
+        return out
 
 
 @dataclasses.dataclass

@@ -223,3 +223,19 @@ class Priors:
         if w("shape"):
             terms["shape"] = self.shape.loss(betas)
         return terms
+
+
+def detail_terms(detail: Tensor, eigenvalues: np.ndarray) -> dict[str, Tensor]:
+    """The detail coefficients' priors (dimensionless, as every term: cm^2 of displacement):
+    ``detail_size``, the displacement's mean square over the detail region (each field is 1 cm RMS,
+    the fields orthogonal: ``sum c_i^2``), and ``detail_smooth``, its mean squared gradient in units of
+    the smoothest field's (``sum (lambda_i / lambda_1) c_i^2``): together a Gaussian prior whose
+    variance falls with each field's roughness (:mod:`goatlab.model.detail_basis`).
+
+    Args:
+        detail: (B, M) coefficients.
+        eigenvalues: (M,) 1/m^2, ascending, the fields' (:attr:`goatlab.model.detail_basis.DetailBasis.eigenvalues`).
+    """
+    rough = torch.as_tensor(eigenvalues / eigenvalues[0], dtype=detail.dtype)
+    c2 = detail**2
+    return {"detail_size": c2.sum(dim=1).mean(), "detail_smooth": (rough * c2).sum(dim=1).mean()}

@@ -147,6 +147,10 @@ class FrameFitter:
                            else SubsetGoat(model, spread_vertices(model, track_vertices)))  # fmt: skip
         self.track_forward = subset_forward(self.track_goat)
         self.stages, self.track = tuple(stages), track
+        # A schedule that fits the detail: its basis built now (once, about half a second), not in a fit.
+        self.detail = any("detail" in st.free for st in (*self.stages, track))
+        if self.detail:
+            _ = self.goat.detail_dirs, self.track_goat.detail_dirs
         self._dm: np.ndarray | None = None  # the measurement Jacobian (a cache: the same for every frame)
 
     def fit(self, obs: Observation, callback: Callback | None = None, quick: bool = False) -> RGBDFit:
@@ -270,9 +274,9 @@ class FrameFitter:
         last: RGBDFit | FitParams, stages: Sequence[Stage], result: Callable[[Measurements | None], RGBDFit],
     ) -> RGBDFit:  # fmt: skip
         """``result(measurements)``, given the last fit's measurements when no stage frees the shape
-        (the measures are of the rest shape: a pose change leaves them as they were), else None (measure
+        (betas, scale, detail; the measures are of the rest shape: a pose change leaves them as they were), else None (measure
         again); with the shape kept the fit keeps the last fit's std too (that shape's uncertainty)."""
-        shape_free = any(name in ("betas", "scale") for st in stages for name in st.free)
+        shape_free = any(name in ("betas", "scale", "detail") for st in stages for name in st.free)
         if shape_free or not isinstance(last, RGBDFit):
             return result(None)
         fit = result(last.measurements)
@@ -293,7 +297,7 @@ class FrameFitter:
         first = self.stages[0]
 
         def attempt(heading_deg: float, axis: np.ndarray | None) -> tuple[StageLog, FitParams, float]:
-            p = initial_params(self.model, obs, heading_deg, axis)
+            p = initial_params(self.model, obs, heading_deg, axis, self.detail)
             terms.s2m = None
             return run_frame_stage(self.goat, self.forward, p, first, terms, callback), p, heading_deg
 

@@ -33,17 +33,20 @@ from goatlab.io.atomic import atomic_write_text
 from goatlab.io.errors import GoatlabInputError
 from goatlab.io.jsonfile import check_format, read_json_format
 
-PARAMETERS = ("orient", "transl", "scale", "pose", "betas", "displacements")
+PARAMETERS = ("orient", "transl", "scale", "pose", "betas", "displacements", "detail")
 PRIOR_TERMS = ("collision", "pose_limits", "pose_l2", "shape")  # both fits have these
 REGISTRATION_TERMS = (
     "landmark", "scan_to_model", "model_to_scan", "scale_to_umeyama", *PRIOR_TERMS, "laplacian", "edge", "normal",
 )  # fmt: skip
 SINGLE_VIEW_TERMS = (
     "depth", "model_to_depth", "depth_normal", "silhouette", "coverage", "keypoints", "ground", "scale_to_one",
-    *PRIOR_TERMS,
+    *PRIOR_TERMS, "detail_size", "detail_smooth",
 )  # fmt: skip
 TERMS = (*REGISTRATION_TERMS, *(t for t in SINGLE_VIEW_TERMS if t not in PRIOR_TERMS))
-SINGLE_VIEW_PARAMETERS = tuple(p for p in PARAMETERS if p != "displacements")  # the subset fit has no displacements
+# A registration moves every vertex (displacements); the subset fit of a single view moves the
+# surface by the smooth detail fields alone (goatlab.model.detail_basis).
+REGISTRATION_PARAMETERS = tuple(p for p in PARAMETERS if p != "detail")
+SINGLE_VIEW_PARAMETERS = tuple(p for p in PARAMETERS if p != "displacements")
 STAGES_FORMAT = "goatlab.stages/1"
 SOLVERS = ("adam", "gauss_newton")  # a stage's optimiser (Stage.solver)
 GAUSS_NEWTON_PARAMETERS = ("orient", "transl", "pose")  # what a gauss_newton stage may free (goatlab.fit.gauss_newton)
@@ -58,7 +61,8 @@ class Stage:
         name: shown in logs and the GUI.
         free: the parameters optimised (see PARAMETERS); the others stay fixed.
         weights: weight per term (see TERMS); absent terms are off.
-        lr: Adam step size (radians for pose, metres for translation and displacements, 1 for betas).
+        lr: Adam step size (radians for pose, metres for translation and displacements, 1 for betas,
+            1 cm RMS for detail coefficients).
         max_iters: hard cap on iterations.
         patience: stop when the loss has not improved by ``tol`` (relative) in this many iterations.
         tol: relative improvement that counts.
@@ -328,12 +332,16 @@ REGISTRATION_STAGES: tuple[Stage, ...] = (
 
 
 # Single view (goatlab.fit.rgbd.FrameFitter; the terms: goatlab.fit.frame_terms). Cold fit: place
-# (from the heading the outline gives, more when unsure: FrameFitter.place), then pose, then shape.
+# (from the heading the outline gives, more when unsure: FrameFitter.place), then pose, then shape, then detail.
 # Tracking: one short stage warm-started from the previous frame. Weights tuned on synthetic frames
 # (benchmarks/bench_rgbd.py); the paper's single-view weights (silhouette 0.1, keypoints 0.02, depth 0.002, normal 0.002,
 # regularisation 0.01) are relative to its own units and renderer.
 FRAME_DATA_WEIGHTS = {"depth": 1.0, "model_to_depth": 1.0, "depth_normal": 0.2, "silhouette": 1.0, "coverage": 0.5,
          "keypoints": 0.5, "ground": 1.0, "collision": 10.0, "pose_limits": 100.0}  # fmt: skip
+# The detail stage (last): the smooth, mirrored rest-pose displacement of goatlab.model.detail_basis
+# on the trunk, neck and upper legs, the pose and shape held; its priors weigh the displacement's mean
+# square and mean squared gradient (goatlab.fit.priors.detail_terms).
+DETAIL_PRIOR_WEIGHTS = {"detail_size": 0.01, "detail_smooth": 0.005}
 RGBD_STAGES: tuple[Stage, ...] = (
     Stage("place", ("orient", "transl", "scale"), {**FRAME_DATA_WEIGHTS, "pose_l2": 1.0, "shape": 0.1},
           lr=0.03, max_iters=25, patience=8, match_every=5, max_distance=0.25, sigma=0.05, num_betas=0),
@@ -341,6 +349,8 @@ RGBD_STAGES: tuple[Stage, ...] = (
           lr=0.015, max_iters=80, patience=10, match_every=5, max_distance=0.1, sigma=0.03, num_betas=4),
     Stage("shape", ("orient", "transl", "scale", "pose", "betas"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
           lr=0.008, max_iters=80, patience=10, match_every=5, max_distance=0.05, sigma=0.015),
+    Stage("detail", ("detail",), {**FRAME_DATA_WEIGHTS, **DETAIL_PRIOR_WEIGHTS},
+          lr=0.05, max_iters=60, patience=10, match_every=5, max_distance=0.04, sigma=0.012),
 )  # fmt: skip
 TRACK_ITERS = 3  # Gauss-Newton steps a tracking step may take (TRACK_STAGE, below)
 # Tracking frees the pose alone: the shape (betas, scale) stays the cold fit's, so the measurements of

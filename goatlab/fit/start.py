@@ -82,10 +82,13 @@ def guess_heading(obs: Observation) -> HeadingGuess:
     return HeadingGuess(axis, (ahead, behind)) if ahead >= behind else HeadingGuess(-axis, (behind, ahead))
 
 
-def initial_params(model: GoatModel, obs: Observation, heading_deg: float, axis: np.ndarray | None = None) -> FitParams:
+def initial_params(
+    model: GoatModel, obs: Observation, heading_deg: float, axis: np.ndarray | None = None, detail: bool = False,
+) -> FitParams:  # fmt: skip
     """The mean goat standing on the ground plane, its head turned ``heading_deg`` from ``axis``
     ((3,) unit, horizontal; default the points' main axis, :func:`main_axis`), its body centre half a
-    body width behind the seen surface's centre, away from the camera."""
+    body width behind the seen surface's centre, away from the camera; ``detail``: with the model's
+    detail coefficients (zero) for a detail stage to fit (:meth:`FitParams.zeros`)."""
     up = obs.ground.normal
     pts = obs.points
     flat = pts - np.outer(obs.ground.height(pts), up)
@@ -98,7 +101,7 @@ def initial_params(model: GoatModel, obs: Observation, heading_deg: float, axis:
     toward = flat.mean(axis=0) - (flat.mean(axis=0) @ up) * up  # horizontal, camera -> goat
     target = flat.mean(axis=0) + 0.11 * toward / max(np.linalg.norm(toward), tol.DEGENERATE)
     anchor = np.array([0.5 * (v[:, 0].min() + v[:, 0].max()), 0.0, v[:, 2].min()])
-    return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0))
+    return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0), detail)
 
 
 MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a tracking step is started ahead by

@@ -63,13 +63,24 @@ class SubsetGoat:
         self.rest_normals = vertex_normals(model.v_template, model.faces)[idx]  # (n, 3)
         self.j_template, self.j_dirs = L.fold_joint_regressor(model.J_regressor, model.v_template, model.shapedirs)
         self.parents = model.parents
+        self._detail_dirs: Tensor | None = None  # the detail basis on the subset, sliced on first use
 
-    def __call__(self, betas: Tensor, pose: Tensor, transl: Tensor, scale: Tensor) -> SubsetOutput:
-        """Like :meth:`GoatModel.forward` (betas (B, K'), pose (B, J, 3), transl (B, 3), scale (B, 1))."""
+    @property
+    def detail_dirs(self) -> Tensor:
+        """(n, 3, M) the model's detail blend shapes (:attr:`GoatModel.detail_dirs`) on the subset."""
+        if self._detail_dirs is None:
+            self._detail_dirs = self.model.detail_dirs[torch.as_tensor(self.vertex_ids)]
+        return self._detail_dirs
+
+    def __call__(self, betas: Tensor, pose: Tensor, transl: Tensor, scale: Tensor,
+                 detail: Tensor | None = None) -> SubsetOutput:  # fmt: skip
+        """Like :meth:`GoatModel.forward` (betas (B, K'), pose (B, J, 3), transl (B, 3), scale (B, 1));
+        ``detail`` (B, M) the detail coefficients (:mod:`goatlab.model.detail_basis`), None: none."""
         k = betas.shape[1]
+        offsets = None if detail is None else L.blend_shapes(detail.to(betas.dtype), self.detail_dirs.to(betas.dtype))
         verts, joints, rest, rel = L.lbs(
             betas, pose, self.v_template, self.shapedirs[:, :, :k], (self.j_template, self.j_dirs[:, :, :k]),
-            self.parents, self.weights, self.posedirs,
+            self.parents, self.weights, self.posedirs, offsets,
         )  # fmt: skip
         normals = L.skin_normals(self.rest_normals, self.weights, rel)
         s = scale.reshape(-1, 1, 1)

@@ -30,6 +30,7 @@ from scipy.spatial.transform import Rotation
 from goatlab import tolerances as tol
 from goatlab.io.atomic import atomic_write
 from goatlab.io.errors import GoatlabInputError
+from goatlab.model.detail_basis import vertex_normals
 
 # p_gltf = C @ p_goat: Z-up, +X forward  ->  Y-up.
 _C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -268,7 +269,7 @@ def _mesh_attributes(
     positions = vertices.astype(np.float32)
     attrs: dict[str, int] = {
         "POSITION": builder.add(positions, "VEC3", _ARRAY_BUFFER, bounds=True),
-        "NORMAL": builder.add(_vertex_normals(vertices, faces).astype(np.float32), "VEC3", _ARRAY_BUFFER),
+        "NORMAL": builder.add(vertex_normals(vertices, faces).astype(np.float32), "VEC3", _ARRAY_BUFFER),
     }
     joint_dtype = np.uint8 if weights.shape[1] <= 256 else np.uint16
     for k, (idx, w) in enumerate(_pack_influences(weights)):
@@ -311,17 +312,6 @@ def _pack_influences(weights: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]
     w[:, weights.shape[1] :] = 0.0  # the padding columns added above
     order = np.where(w > 0, order, 0)
     return [(order[:, 4 * k : 4 * k + 4], w[:, 4 * k : 4 * k + 4]) for k in range(n_sets)]
-
-
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(N, 3) unit area-weighted vertex normals; (0, 1, 0) for vertices in no non-degenerate face."""
-    tri = vertices[faces]
-    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normals = np.zeros_like(vertices)
-    for c in range(3):
-        np.add.at(normals, faces[:, c], face_n)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    return np.where(length > 0, normals / np.where(length > 0, length, 1.0), [0.0, 1.0, 0.0])
 
 
 class _BufferBuilder:

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor, nn
 
 from goatlab.model import lbs as L
+from goatlab.model.detail_basis import DetailBasis, build_detail_basis
 from goatlab.model.model_file import ModelData, load_model
 from goatlab.model.pca import ShapePrior
 
@@ -78,6 +79,8 @@ class GoatModel(nn.Module):
         buf("landmark_bary", data.landmark_bary)
         buf("keypoint_faces", data.keypoint_faces, float_=False)
         buf("keypoint_bary", data.keypoint_bary)
+        self._detail: DetailBasis | None = None  # built on first use (detail_basis)
+        self._detail_dirs: Tensor | None = None
         self.posedirs: Tensor | None
         if use_posedirs and data.posedirs is not None:
             buf("posedirs", data.posedirs)
@@ -88,6 +91,34 @@ class GoatModel(nn.Module):
     def load(cls, path: str | os.PathLike | None = None, **kwargs) -> GoatModel:
         """Load a model file (the shipped template when ``path`` is None)."""
         return cls(load_model(DEFAULT_MODEL_PATH if path is None else path), **kwargs)
+
+    @property
+    def detail_basis(self) -> DetailBasis:
+        """The template's detail basis (:mod:`goatlab.model.detail_basis`), built on first use (about
+        half a second) and kept."""
+        if self._detail is None:
+            self._detail = build_detail_basis(self.data)
+        return self._detail
+
+    @property
+    def detail_dirs(self) -> Tensor:
+        """(N, 3, M) metres per unit detail coefficient: the detail fields along the template's normals,
+        in the model's dtype (blend shapes of the detail coefficients, as ``shapedirs`` of the betas)."""
+        t = self.v_template
+        if self._detail_dirs is None or self._detail_dirs.dtype != t.dtype or self._detail_dirs.device != t.device:
+            b = self.detail_basis
+            dirs = b.fields[:, None, :] * b.normals[:, :, None]
+            self._detail_dirs = torch.as_tensor(dirs, dtype=t.dtype, device=t.device)
+        return self._detail_dirs
+
+    @property
+    def num_detail(self) -> int:
+        """M, the detail basis's fields (builds the basis: :attr:`detail_basis`)."""
+        return self.detail_basis.modes
+
+    def detail_displacements(self, detail: Tensor) -> Tensor:
+        """(B, N, 3) metres: the rest-pose displacement of detail coefficients (B, M)."""
+        return L.blend_shapes(detail.to(self.v_template.dtype), self.detail_dirs)
 
     @property
     def num_betas(self) -> int:

@@ -131,7 +131,8 @@ def turned(params: FitParams, up: np.ndarray, degrees: float, goat: SubsetGoat) 
 
     def centroid(q: FitParams) -> Tensor:
         with torch.no_grad():
-            return goat(q.betas, q.full_pose(), q.transl, q.scale()).vertices[0].mean(dim=0)
+            detail = q.detail if q.uses_detail() else None
+            return goat(q.betas, q.full_pose(), q.transl, q.scale(), detail).vertices[0].mean(dim=0)
 
     before = centroid(p)
     turn = Rotation.from_rotvec(np.radians(degrees) * np.asarray(up, float))

@@ -90,8 +90,9 @@ def residual_jacobian(goat: SubsetGoat, params: FitParams, pairs: Pairs) -> tupl
     with torch.no_grad():
         betas = params.betas[:, :k].repeat(k + 1, 1)
         betas[1:] += torch.eye(k, dtype=betas.dtype)
+        detail = params.detail.expand(k + 1, -1) if params.uses_detail() else None  # held: not in the posterior
         out = goat(betas, params.full_pose().expand(k + 1, -1, -1), params.transl.expand(k + 1, -1),
-                   params.scale().expand(k + 1, -1))  # fmt: skip
+                   params.scale().expand(k + 1, -1), detail)  # fmt: skip
         v = out.vertices[:, ids].double()  # (K + 1, P, 3)
         normal, target = pairs.normal.double(), pairs.target.double()
         r = ((v[0] - target) * normal).sum(dim=1)

@@ -4,6 +4,8 @@
 - :mod:`goatlab.model.lbs`: pure, batched torch functions (shape blend, Rodrigues, skinning);
 - :mod:`goatlab.model.goat_model`: :class:`GoatModel`, the ``nn.Module`` with its named output;
 - :mod:`goatlab.model.model_file`: :class:`ModelData` and the ``.npz`` model file (breed priors included);
+- :mod:`goatlab.model.detail_basis`: smooth, mirrored fields along the normals on the trunk, neck and
+  upper legs (a single-view fit's detail stage), built once per model;
 - :mod:`goatlab.model.pca`: the PCA shape space and the shape prior of a fit (population or breed);
 - :mod:`goatlab.model.gltf`: skinned glTF export and import; :mod:`goatlab.model.poses`: example poses.
 """

@@ -22,6 +22,7 @@ from goatlab.fit.stages import (
     RGBD_STAGES, SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, SOLVERS, read_stage_file, single_view_stages, stages_to_json,
 )  # fmt: skip
 from goatlab.fit.subset import SubsetGoat, spread_vertices
+from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.goat import measure_path
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel
@@ -144,6 +145,13 @@ def test_fit_folder_keeps_the_detail(goat, fits, tmp_path):
     assert np.abs(np.asarray(ply.vertices) - rest).max() < 1e-5
     plain = goat(torch.as_tensor(back.betas, dtype=torch.float32)[None]).v_shaped[0].double().numpy() * back.scale
     assert np.abs(np.asarray(ply.vertices) - plain).max() > 1e-3
+    # A fit without the stage writes no detail key and reads back without one.
+    bare = fits[0][3].write(tmp_path / "bare", FitSource("frame"))
+    assert "detail" not in json.loads((bare / "fit.json").read_text()) and read_fit_dir(bare).detail is None
+    data["detail"] = [1.0, "x"]
+    (out / "fit.json").write_text(json.dumps(data))
+    with pytest.raises(GoatlabInputError, match="fit.json: 'detail' must be an array of numbers"):
+        read_fit_dir(out)
 
 
 def test_tracking_and_the_joint_fit_keep_the_detail(goat, fits):

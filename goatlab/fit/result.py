@@ -50,7 +50,8 @@ class ModelFit:
                    "stages": [s.summary() for s in self.stages]}  # fmt: skip
         return FitResult(np.asarray(p["betas"]), np.asarray(p["pose"]), np.asarray(p["transl"]), p["scale"],
                          source, self.metrics, self.timings_s, self.measurements, quality,
-                         [s.to_json() for s in self.stages], None if "detail" not in p else np.asarray(p["detail"]))  # fmt: skip
+                         [s.to_json() for s in self.stages],
+                         None if "detail" not in p else np.asarray(p["detail"]))  # fmt: skip
 
     def write(self, out_dir: str | os.PathLike, source: FitSource) -> Path:
         """Write the fit folder of :mod:`goatlab.fit.fit_dir` (``fit.json`` last); with a ``std``,

@@ -274,8 +274,9 @@ class FrameFitter:
         last: RGBDFit | FitParams, stages: Sequence[Stage], result: Callable[[Measurements | None], RGBDFit],
     ) -> RGBDFit:  # fmt: skip
         """``result(measurements)``, given the last fit's measurements when no stage frees the shape
-        (betas, scale, detail; the measures are of the rest shape: a pose change leaves them as they were), else None (measure
-        again); with the shape kept the fit keeps the last fit's std too (that shape's uncertainty)."""
+        (betas, scale, detail; the measures are of the rest shape: a pose change leaves them as they
+        were), else None (measure again); with the shape kept the fit keeps the last fit's std too
+        (that shape's uncertainty)."""
         shape_free = any(name in ("betas", "scale", "detail") for st in stages for name in st.free)
         if shape_free or not isinstance(last, RGBDFit):
             return result(None)

@@ -13,6 +13,10 @@ A fit folder holds::
                space the betas are in), "shape_cov": [[K+1 x K+1]] the posterior covariance of (betas, log
                scale) (a single-view fit's Laplace approximation; the betas in that space's
                standard-normal units, the scale as its natural log; registrations give none)
+               and, for a single-view fit with a detail stage, "detail": [M] the coefficients of the
+               model's detail basis (goatlab.model.detail_basis: smooth mirrored fields along the
+               template's normals, 1 cm RMS over the trunk, neck and upper legs each); the rest
+               surface is then the model's at the betas plus that displacement (absent: none)
     posed.ply  the fitted mesh in the input's frame, metres
     rest.ply   the same goat returned to the standing rest pose (inverse LBS), on the model's topology,
                metres, in the model's canonical frame (+X to the head, +Z up)
@@ -72,6 +76,7 @@ class FitResult:
     stages: list[dict[str, Any]] | None = None  # the stages run, each with its "run" (None: not recorded)
     shape_space: str | None = None  # ModelData.shape_space_id of the model fitted (None: not recorded)
     shape_cov: np.ndarray | None = None  # (K + 1, K + 1) posterior covariance of (betas, log scale) (None: none)
+    detail: np.ndarray | None = None  # (M,) detail coefficients (goatlab.model.detail_basis); None: none
 
     def to_json_dict(self) -> dict[str, Any]:
         """The ``fit.json`` content."""
@@ -89,6 +94,7 @@ class FitResult:
             **({} if self.stages is None else {"stages": _plain(self.stages)}),
             **({} if self.shape_space is None else {"shape_space": self.shape_space}),
             **({} if self.shape_cov is None else {"shape_cov": np.asarray(self.shape_cov, dtype=float).tolist()}),
+            **({} if self.detail is None else {"detail": np.asarray(self.detail, dtype=float).tolist()}),
         }
 
     @classmethod
@@ -140,6 +146,7 @@ class FitResult:
             stages=None if stages is None else [dict(s) for s in stages],
             shape_space=space,
             shape_cov=cov,
+            detail=None if data.get("detail") is None else _array(data["detail"], (-1,), "detail", source),
         )
 
 

@@ -18,13 +18,16 @@ the last solution, and the search repeats (3 rounds; the projected residual is p
 
 Run from the repository root (about a minute on 2 cores)::
 
-    .venv/bin/python scripts/solve_breed_anatomy.py
+    .venv/bin/python scripts/solve_breed_anatomy.py          # breeds.py's table
+    .venv/bin/python scripts/solve_breed_anatomy.py --wide   # the wide herd's new populations (wide_herd.py)
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import time
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -33,6 +36,7 @@ from goatlab.model import DEFAULT_MODEL_PATH, load_model
 from goatlab.model.model_file import ModelData
 from goatlab.synth.breeds import BREEDS, FACTOR_BOUNDS, SOLVED_FACTORS, Breed, breed_measures
 from goatlab.synth.herd import template_correspondence
+from goatlab.synth.wide_herd import NEW_BREEDS
 from goatlab.template.anatomy import GoatAnatomy
 from goatlab.template.morph import Correspondence, shape_goat
 
@@ -89,20 +93,25 @@ def solve_breed(model: ModelData, corr: Correspondence, breed: Breed) -> Solutio
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--wide", action="store_true", help="solve the wide herd's new populations (wide_herd.py)")
+    args = parser.parse_args()
+    breeds: Mapping[str, Breed] = NEW_BREEDS if args.wide else BREEDS
     model = load_model(DEFAULT_MODEL_PATH)
     corr = template_correspondence(model)
     solutions = {}
-    for name, breed in BREEDS.items():
+    for name, breed in breeds.items():
         sol = solve_breed(model, corr, breed)
         solutions[name] = sol
         rows = ", ".join(f"{k} {breed.means_mm[k]:.0f} -> {v:.1f} ({v - breed.means_mm[k]:+.1f}, "
                          f"{(v - breed.means_mm[k]) / breed.sd_mm[k]:+.2f} sd)" for k, v in sol.achieved.items())  # fmt: skip
         print(f"{name} ({sol.cost_s:.0f} s): {rows}")
         print("    all measures of the mean doe: " + ", ".join(f"{_SHORT[k]} {v:.0f}" for k, v in sol.measures.items()))
-    print("\n# _SOLVED in goatlab/synth/breeds.py (residuals: achieved - published, mm)")
+    where = "wide_herd.py" if args.wide else "breeds.py"
+    print(f"\n# _SOLVED in goatlab/synth/{where} (residuals: achieved - published, mm)")
     for name, sol in solutions.items():
         args = ", ".join(f"{k}={v:.4f}" for k, v in dataclasses.asdict(sol.anatomy).items() if v != 1.0)
-        res = ", ".join(f"{_SHORT[k]} {v - BREEDS[name].means_mm[k]:+.1f}" for k, v in sol.achieved.items())
+        res = ", ".join(f"{_SHORT[k]} {v - breeds[name].means_mm[k]:+.1f}" for k, v in sol.achieved.items())
         print(f'    "{name}": GoatAnatomy({args}),  # {res}')
 
 

@@ -18,6 +18,7 @@ from goatlab.model import GoatModel, ModelData, load_model, save_model
 from goatlab.model.pca import ShapePrior
 from goatlab.synth.breed_priors import COV_FLOOR, with_breed_priors
 from goatlab.synth.breeds import BREEDS, sample_breed_herd
+from goatlab.synth.wide_herd import POPULATIONS
 from goatlab.synth.single_view import single_view_cases
 
 from conftest import REPO
@@ -73,7 +74,7 @@ def test_an_unknown_breed_is_refused_in_one_line(with_breeds: ModelData, model_d
     bare = dataclasses.replace(model_data, breed_names=None, breed_mean=None, breed_cov=None)
     with pytest.raises(GoatlabInputError, match="no breed priors"):
         GoatModel(bare, breed="moroccan")
-    assert model_data.breeds == tuple(BREEDS)  # the shipped model holds every body plan's prior
+    assert model_data.breeds == tuple(POPULATIONS)  # the shipped model holds every population's prior, held out too
     with pytest.raises(GoatlabInputError, match="unknown breed 'nubian'; the body plans known are saanen_adult"):
         with_breed_priors(model_data, ("nubian",))
 

@@ -64,9 +64,9 @@ def test_breed_does_measure_the_published_means(model_data: ModelData, name: str
 
 def test_chest_depth_of_the_mean_doe(model_data: ModelData) -> None:
     """The template's doe: ~0.38 m deep (its design, body_plan), and the girth the tape gives."""
-    m = breed_measures(model_data, model_data.v_template)
+    m = breed_measures(model_data, model_data.rig_template)
     assert 355.0 < m["chest_depth"] < 395.0
-    assert m["chest_girth"] == pytest.approx(measure_model_mesh(model_data, model_data.v_template).chest_girth)
+    assert m["chest_girth"] == pytest.approx(measure_model_mesh(model_data, model_data.rig_template).chest_girth)
 
 
 def test_cow_loads_in_the_model_frame_at_doe_withers() -> None:
@@ -95,8 +95,8 @@ def test_cow_loads_in_the_model_frame_at_doe_withers() -> None:
 
 def test_withers_rule_on_the_mean_doe(model_data: ModelData) -> None:
     """On the template's doe the rule lands within 10 mm of the withers keypoint's height."""
-    goat = trimesh.Trimesh(model_data.v_template.astype(np.float64), model_data.f, process=False)
-    keypoint = measure_model_mesh(model_data, model_data.v_template).body_height / 1000.0
+    goat = trimesh.Trimesh(model_data.rig_template.astype(np.float64), model_data.f, process=False)
+    keypoint = measure_model_mesh(model_data, model_data.rig_template).body_height / 1000.0
     assert withers_height_m(goat) == pytest.approx(keypoint, abs=0.010)
 
 

@@ -20,8 +20,10 @@ from goatlab.model.poses import POSE_NAMES, example_pose
 from goatlab.model.skeleton import JOINT_INDEX, JOINT_NAMES, LANDMARK_NAMES, PART_NAMES
 from goatlab.template.anatomy import GoatAnatomy
 from goatlab.template.body_plan import body_plan
-from goatlab.synth.breed_priors import shipped_model
-from goatlab.template.build import TemplateConfig
+from goatlab.synth.shipped import shipped_model
+from goatlab.synth.wide_herd import POPULATIONS, TRAINING_POPULATIONS
+from goatlab.synth.wide_space import learn_wide_space, space_from_rest
+from goatlab.template.build import TemplateConfig, build_template
 from goatlab.template.surface import loop_subdivision_matrix
 
 PAPER_MEANS_MM = {"body_length": 779, "body_height": 715, "hip_height": 740, "chest_width": 214, "hip_width": 231,
@@ -63,17 +65,25 @@ def test_stands_on_the_ground_facing_plus_x(model_data: ModelData) -> None:
 
 
 def test_mean_measurements_within_3_percent_of_the_paper(model_data: ModelData) -> None:
-    m = measure_model_mesh(model_data, model_data.v_template.astype(np.float64))
+    """The rig's template is the paper's mean doe; the shipped mean (the wide herd's) lies among the
+    training populations' published figures."""
+    m = measure_model_mesh(model_data, model_data.rig_template.astype(np.float64))
     for key, target in PAPER_MEANS_MM.items():
         assert getattr(m, key) == pytest.approx(target, rel=0.03), key
     assert m.chest_girth_ellipse == pytest.approx(945, rel=0.03)
+    herd_mean = measure_model_mesh(model_data, model_data.v_template.astype(np.float64)).as_dict()
+    for key, value in herd_mean.items():
+        published = [POPULATIONS[p].means_mm[key] for p in TRAINING_POPULATIONS if key in POPULATIONS[p].means_mm]
+        assert min(published) < value < max(published), (key, value)
 
 
 def test_joints_inside_the_body(model_data: ModelData) -> None:
-    joints = model_data.J_regressor.astype(np.float64) @ model_data.v_template
-    np.testing.assert_allclose(joints, body_plan(GoatAnatomy()).joint_array(), atol=1e-4)
-    depth = trimesh.proximity.signed_distance(_mesh(model_data), joints)  # positive inside
-    assert (depth > 0.005).all(), [JOINT_NAMES[i] for i in np.flatnonzero(depth <= 0.005)]
+    rig_joints = model_data.J_regressor.astype(np.float64) @ model_data.rig_template
+    np.testing.assert_allclose(rig_joints, body_plan(GoatAnatomy()).joint_array(), atol=1e-4)
+    for surface in (model_data.rig_template, model_data.v_template):  # the rig's doe, the herd's mean
+        joints = model_data.J_regressor.astype(np.float64) @ surface
+        depth = trimesh.proximity.signed_distance(_mesh(model_data, surface), joints)  # positive inside
+        assert (depth > 0.005).all(), [JOINT_NAMES[i] for i in np.flatnonzero(depth <= 0.005)]
     np.testing.assert_allclose(model_data.J_regressor.sum(1), 1.0, atol=1e-5)
     assert (model_data.J_regressor >= -1e-7).all()
 
@@ -141,9 +151,9 @@ def test_shape_space_makes_plausible_goats(model_data: ModelData) -> None:
 def test_anatomy_directions_mean_what_they_say(model_data: ModelData) -> None:
     names = [str(n) for n in model_data.extras["anatomy_names"]]
     dirs = model_data.extras["anatomy_dirs"].astype(np.float64)
-    base = measure_model_mesh(model_data, model_data.v_template.astype(np.float64))
+    base = measure_model_mesh(model_data, model_data.rig_template.astype(np.float64))
     def after(name: str):
-        return measure_model_mesh(model_data, model_data.v_template + dirs[:, :, names.index(name)])
+        return measure_model_mesh(model_data, model_data.rig_template + dirs[:, :, names.index(name)])
     assert after("size").body_height > base.body_height + 15
     assert after("chest_width").chest_width > base.chest_width + 8
     assert after("hip_width").hip_width > base.hip_width + 8
@@ -164,13 +174,52 @@ def test_loop_subdivision_matrix_matches_trimesh() -> None:
     np.testing.assert_allclose(np.asarray(S.sum(1)).ravel(), 1.0)
 
 
+RIG_FIELDS = ("f", "J_regressor", "weights", "kintree_table", "joint_names", "landmark_names", "landmark_faces",
+              "landmark_bary", "keypoint_names", "keypoint_faces", "keypoint_bary", "part_labels", "part_names")
+
+
+def _same(got: np.ndarray, want: np.ndarray, name: str) -> None:
+    """Integer and text fields exactly, floats to 1e-9 (BLAS kernels differ between CPUs in the last bits)."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.dtype == want.dtype and got.shape == want.shape, name
+    if np.issubdtype(want.dtype, np.floating):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9, err_msg=name)
+    else:
+        np.testing.assert_array_equal(got, want, err_msg=name)
+
+
+@pytest.mark.slow  # about a minute: the rig and a 12-doe space
+def test_shipped_rig_regenerates_and_records_its_space(model_data: ModelData) -> None:
+    """`goatlab template` rebuilds the shipped rig exactly, and a space from a small wide herd the same
+    way; the shipped file records the build (plan, seed, herd size, populations). The full rebuild
+    (about 6 minutes) is opt-in: GOATLAB_CHECK_MODEL_REBUILD=1."""
+    rig = build_template(TemplateConfig())
+    for name in RIG_FIELDS:
+        _same(getattr(rig, name), getattr(model_data, name), name)
+    _same(rig.v_template, model_data.rig_template, "rig_template")
+    for name in ("anatomy_dirs", "base_vertices", "base_faces", "template_seed"):
+        _same(rig.extras[name], model_data.extras[name], name)
+    ex = model_data.extras
+    assert str(ex["herd_plan"]) == "wide" and int(ex["shape_space_seed"]) == TemplateConfig().seed
+    assert int(ex["shape_space_herd_size"]) == TemplateConfig().does == len(ex["shape_space_goat_ids"])
+    assert [str(p) for p in ex["shape_space_populations"]] == list(TRAINING_POPULATIONS)
+    assert model_data.num_betas == TemplateConfig().components
+    small = learn_wide_space(rig, 12, 0, 6)
+    again, _ = space_from_rest(rig, small.rest, small.goats, 6, 0)
+    for name in ("v_template", "shapedirs", "shape_std"):
+        _same(getattr(again, name), getattr(small.model, name), name)
+    assert small.model.num_betas == 6 and abs(small.model.v_template[:, 2].min()) < 1e-7
+
+
 @pytest.fixture(scope="module")
 def rebuilt_model(tmp_path_factory) -> Path:
     """The template rebuilt from code with the default seed, saved as the CLI saves it."""
     return save_model(shipped_model(TemplateConfig()), tmp_path_factory.mktemp("template") / "rebuilt.npz")
 
 
-@pytest.mark.slow  # 2.5 min on 2 quiet cores, 5 on busy ones
+@pytest.mark.skipif(not os.environ.get("GOATLAB_CHECK_MODEL_REBUILD"),
+                    reason="opt-in (GOATLAB_CHECK_MODEL_REBUILD=1): about 6 minutes on 2 cores")  # fmt: skip
+@pytest.mark.slow
 def test_shipped_model_regenerates(rebuilt_model: Path) -> None:
     """`goatlab template --out ...` with the default seed rebuilds the shipped file: integer and text
     fields exactly, floats to 1e-9 (metres, or the field's own unit). Bytes are not compared: BLAS
@@ -179,12 +228,7 @@ def test_shipped_model_regenerates(rebuilt_model: Path) -> None:
     shipped = load_model(DEFAULT_MODEL_PATH).to_arrays()
     assert sorted(rebuilt) == sorted(shipped)
     for name in sorted(shipped):
-        got, want = np.asarray(rebuilt[name]), np.asarray(shipped[name])
-        assert got.dtype == want.dtype and got.shape == want.shape, name
-        if np.issubdtype(want.dtype, np.floating):
-            np.testing.assert_allclose(got, want, rtol=0, atol=1e-9, err_msg=name)
-        else:
-            np.testing.assert_array_equal(got, want, err_msg=name)
+        _same(rebuilt[name], shipped[name], name)
 
 
 @pytest.mark.skipif(not os.environ.get("GOATLAB_CHECK_MODEL_BYTES"),

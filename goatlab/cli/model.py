@@ -19,14 +19,14 @@ from goatlab.io.paths import check_output_file, check_output_folder, remove_empt
 
 def cmd_template(args: argparse.Namespace) -> None:
     from goatlab.model import save_model
-    from goatlab.synth.breed_priors import shipped_model
+    from goatlab.synth.shipped import shipped_model
     from goatlab.template.build import TemplateConfig
 
     check_output_file(args.out, (".npz",))
-    model = shipped_model(TemplateConfig(seed=args.seed, herd_size=args.herd))
+    model = shipped_model(TemplateConfig(seed=args.seed, herd_plan=args.herd_plan, herd_size=args.herd))
     path = save_model(model, args.out)
-    print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components, "
-          f"shape priors of {len(model.breeds)} breeds")  # fmt: skip
+    print(f"wrote {path}: {model.num_vertices} vertices, {model.num_joints} joints, {model.num_betas} shape components "
+          f"({args.herd_plan} herd), shape priors of {len(model.breeds)} breeds")  # fmt: skip
 
 
 def cmd_model_export(args: argparse.Namespace) -> None:
@@ -52,10 +52,10 @@ def cmd_model_import(args: argparse.Namespace) -> None:
 def cmd_model_add_breeds(args: argparse.Namespace) -> None:
     from goatlab.model import save_model
     from goatlab.synth.breed_priors import with_breed_priors
-    from goatlab.synth.breeds import BREEDS
+    from goatlab.synth.wide_herd import POPULATIONS
 
     out = check_output_file(args.out, (".npz",))
-    model = with_breed_priors(model_data(args.model), args.breeds or tuple(BREEDS), args.goats, args.seed)
+    model = with_breed_priors(model_data(args.model), args.breeds or tuple(POPULATIONS), args.goats, args.seed)
     path = save_model(model, out)
     print(f"wrote {path}: shape priors of {', '.join(model.breeds)} ({args.goats} does each)")
 
@@ -284,7 +284,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("template", help="rebuild the rigged template model from code (bit-for-bit per seed)")
     p.add_argument("--out", required=True, help="model .npz to write (the previous one is kept as .prev.npz)")
     p.add_argument("--seed", type=at_least(0), default=0, help="seed of the herd behind the shape space")
-    p.add_argument("--herd", type=at_least(2), default=120, help="does sampled for the shape space")
+    p.add_argument("--herd-plan", choices=("wide", "saanen"), default="wide",
+                   help="the herd behind the shape space: the wide herd of 12 populations (default), or the paper's "
+                        "Saanen cohort alone (the space shipped before)")
+    p.add_argument("--herd", type=at_least(3), default=None,
+                   help="does sampled for the shape space (default: wide 192, saanen 120)")
     p.set_defaults(func=cmd_template)
 
     p = sub.add_parser("model", help="a model's rig out to a skinned glTF (Blender) and the edited rig back")

@@ -247,6 +247,27 @@ def generalisation(goats: np.ndarray, max_components: int) -> np.ndarray:
     return errors.mean(axis=0)
 
 
+def reconstruction_error(meshes: np.ndarray, mean: np.ndarray, shapedirs: np.ndarray) -> np.ndarray:
+    """Error of shapes the space never saw, for K = 1 .. K_max: each mesh rigidly aligned onto
+    ``mean`` (:func:`align_rigid`), reconstructed by least squares from the first K components.
+
+    Args:
+        meshes: (S, N, 3) metres, in correspondence with ``mean``.
+        mean: (N, 3) metres, the space's mean (betas = 0).
+        shapedirs: (N, 3, K_max) metres per unit beta.
+
+    Returns:
+        (K_max,) mean vertex error, mm, averaged over the meshes.
+    """
+    x = (align_rigid(np.asarray(meshes, dtype=np.float64), mean) - mean).reshape(len(meshes), -1)
+    d = shapedirs.astype(np.float64).reshape(x.shape[1], -1)
+    out = np.empty(d.shape[1])
+    for k in range(1, d.shape[1] + 1):
+        coef = np.linalg.lstsq(d[:, :k], x.T, rcond=None)[0]
+        out[k - 1] = _mean_vertex_error_mm(x - (d[:, :k] @ coef).T).mean()
+    return out
+
+
 def specificity(
     goats: np.ndarray, mean: np.ndarray, shapedirs: np.ndarray, samples: int = 100, seed: int = 0
 ) -> np.ndarray:

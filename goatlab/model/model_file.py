@@ -85,6 +85,13 @@ class ModelData:
         return int(self.shapedirs.shape[2])
 
     @property
+    def rig_template(self) -> np.ndarray:
+        """(N, 3) metres: the surface the rig was built on (the template's mean body plan, which the
+        synthetic goats are morphed from); ``v_template`` itself where the model keeps no other
+        (``extras["rig_template"]``, written where a learned space's mean replaced the template)."""
+        return self.extras.get("rig_template", self.v_template)
+
+    @property
     def breeds(self) -> tuple[str, ...]:
         """The breeds this model holds a shape prior of (empty without breed priors)."""
         return () if self.breed_names is None else tuple(str(b) for b in self.breed_names)

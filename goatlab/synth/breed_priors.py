@@ -22,45 +22,48 @@ import numpy as np
 from goatlab.fit.shape_space import project_betas
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model.model_file import ModelData
-from goatlab.synth.breeds import BREEDS, sample_breed_herd
+from goatlab.synth.breeds import sample_breed_herd
 from goatlab.synth.herd import rest_mesh, template_correspondence
-from goatlab.template.build import TemplateConfig, build_template
+from goatlab.synth.wide_herd import POPULATIONS
 
 COV_FLOOR = 0.1  # added to each variance (standard units: the population's is 1)
 GOATS_PER_BREED = 16  # about 1.3 s a doe on one core (the morph and the contact resolution)
 
 
 def breed_betas(model: ModelData, breed: str, goats: int, seed: int) -> np.ndarray:
-    """(G, K) the betas of ``goats`` does of ``breed`` drawn with ``seed``."""
+    """(G, K) the betas of ``goats`` does of ``breed`` (a key of
+    :data:`~goatlab.synth.wide_herd.POPULATIONS`) drawn with ``seed`` and the cohort's spreads."""
     rng = np.random.default_rng(seed)
     corr = template_correspondence(model)
-    herd = sample_breed_herd(BREEDS[breed], goats, rng, model)
+    herd = sample_breed_herd(POPULATIONS[breed], goats, rng, model)
     return project_betas(model, np.stack([rest_mesh(goat, model, corr) for goat in herd]))
 
 
+def prior_from_betas(betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) mean and (K, K) covariance of does' betas (G, K), G >= 2: the sample covariance plus
+    :data:`COV_FLOOR` on the diagonal."""
+    return betas.mean(axis=0), np.cov(betas, rowvar=False) + COV_FLOOR * np.eye(betas.shape[1])
+
+
+def with_priors(model: ModelData, priors: dict[str, tuple[np.ndarray, np.ndarray]]) -> ModelData:
+    """A copy of ``model`` holding ``priors`` (name -> (K,) mean, (K, K) covariance), in their order."""
+    return dataclasses.replace(model, breed_names=np.array(list(priors)),
+                               breed_mean=np.array([m for m, _ in priors.values()]),
+                               breed_cov=np.array([c for _, c in priors.values()]), extras=dict(model.extras))  # fmt: skip
+
+
 def with_breed_priors(
-    model: ModelData, breeds: Sequence[str] = tuple(BREEDS), goats: int = GOATS_PER_BREED, seed: int = 0
+    model: ModelData, breeds: Sequence[str] = tuple(POPULATIONS), goats: int = GOATS_PER_BREED, seed: int = 0
 ) -> ModelData:
     """A copy of ``model`` holding a shape prior for each of ``breeds`` (``goats`` does each, at least 2).
 
     Raises:
         GoatlabInputError: an unknown breed (the known body plans listed), or fewer than 2 does.
     """
-    unknown = [b for b in breeds if b not in BREEDS]
+    unknown = [b for b in breeds if b not in POPULATIONS]
     if unknown:
-        raise GoatlabInputError(f"unknown breed {unknown[0]!r}; the body plans known are {', '.join(BREEDS)}")
+        raise GoatlabInputError(f"unknown breed {unknown[0]!r}; the body plans known are {', '.join(POPULATIONS)}")
     if goats < 2:
         raise GoatlabInputError(f"a breed's covariance needs 2 does at least, not {goats}")
-    means, covs = [], []
-    for i, breed in enumerate(breeds):
-        betas = breed_betas(model, breed, goats, seed + i)
-        means.append(betas.mean(axis=0))
-        covs.append(np.cov(betas, rowvar=False) + COV_FLOOR * np.eye(model.num_betas))
-    return dataclasses.replace(model, breed_names=np.array(list(breeds)), breed_mean=np.array(means),
-                               breed_cov=np.array(covs), extras=dict(model.extras))  # fmt: skip
-
-
-def shipped_model(config: TemplateConfig) -> ModelData:
-    """What ``goatlab template`` writes: the template built from ``config`` with the priors of every
-    breed (:data:`GOATS_PER_BREED` does each, seeds from ``config.seed``)."""
-    return with_breed_priors(build_template(config), seed=config.seed)
+    return with_priors(model, {breed: prior_from_betas(breed_betas(model, breed, goats, seed + i))
+                               for i, breed in enumerate(breeds)})  # fmt: skip

@@ -144,19 +144,25 @@ def breed_measures(model: ModelData, vertices: np.ndarray) -> dict[str, float]:
     return out
 
 
-def draw_anatomy(mean: GoatAnatomy, rng: np.random.Generator) -> GoatAnatomy:
-    """One doe around a breed's mean factors, with the herd's spreads (:data:`ANATOMY_SD`).
+def anatomy_from_z(mean: GoatAnatomy, z: Mapping[str, float], spreads: Mapping[str, float] = ANATOMY_SD) -> GoatAnatomy:
+    """A doe ``z`` standard deviations (``spreads``) from a breed's mean factors, per factor.
 
     Factors vary in proportion to the mean (``mean * (1 + sd z)``), the rump's rise by ``sd z`` about
     its mean (at least 0), the udder at least :data:`UDDER_FLOOR`, as in
-    :func:`goatlab.template.anatomy.anatomy_for_age`.
+    :func:`goatlab.template.anatomy.anatomy_for_age`. A factor missing from ``z`` stays at the mean.
     """
-    values = {}
-    for k, sd in ANATOMY_SD.items():
-        m, z = getattr(mean, k), rng.standard_normal()
-        values[k] = max(0.0, m + sd * z) if k == "rump_rise" else m * (1.0 + sd * z)
+    values = dataclasses.asdict(mean)
+    for k, sd in spreads.items():
+        m, zk = getattr(mean, k), float(z.get(k, 0.0))
+        values[k] = max(0.0, m + sd * zk) if k == "rump_rise" else m * (1.0 + sd * zk)
     values["udder_size"] = max(UDDER_FLOOR, values["udder_size"])
     return GoatAnatomy(**values)
+
+
+def draw_anatomy(mean: GoatAnatomy, rng: np.random.Generator) -> GoatAnatomy:
+    """One doe around a breed's mean factors, with the herd's spreads (:data:`ANATOMY_SD`, see
+    :func:`anatomy_from_z`)."""
+    return anatomy_from_z(mean, {k: rng.standard_normal() for k in ANATOMY_SD})
 
 
 def sample_breed_herd(breed: Breed, n: int, rng: np.random.Generator, model: ModelData) -> list[SyntheticGoat]:

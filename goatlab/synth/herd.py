@@ -74,14 +74,15 @@ def sample_herd(n: int, rng: np.random.Generator, model: ModelData) -> list[Synt
     for i in range(n):
         age = float(rng.uniform(6.0, 18.0))
         goats.append(
-            SyntheticGoat(f"goat_{i:03d}", age, anatomy_for_age(age, rng), sample_detail(rng, model.v_template, model.part_labels))
+            SyntheticGoat(f"goat_{i:03d}", age, anatomy_for_age(age, rng), sample_detail(rng, model.rig_template, model.part_labels))
         )
     return goats
 
 
 def template_correspondence(model: ModelData) -> Correspondence:
-    """How the model's template sits in the mean body plan (compute once per dataset)."""
-    return correspondence(body_plan(GoatAnatomy()).primitives, model.v_template.astype(np.float64))
+    """How the model's rig template (:attr:`ModelData.rig_template`) sits in the mean body plan
+    (compute once per dataset)."""
+    return correspondence(body_plan(GoatAnatomy()).primitives, model.rig_template.astype(np.float64))
 
 
 def _vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:

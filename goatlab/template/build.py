@@ -2,6 +2,12 @@
 
 ``goatlab template --out goatlab/data/goat_model.npz`` regenerates the shipped model bit-for-bit
 (the seed draws the herd whose PCA gives the shape space; the surface itself is deterministic).
+
+Two herd plans (:attr:`TemplateConfig.herd_plan`): ``"saanen"``, the PCA of the paper's 6-18-month
+cohort morphed from the template (the space shipped before the wide herd), and ``"wide"``, for which
+this module builds the rig with the linearised factor space (:func:`factor_space`) and
+:func:`goatlab.synth.wide_space.wide_space_model` learns the shipped space from the wide herd (it
+needs the synthetic herd and :mod:`goatlab.fit.shape_space`, layers above this one).
 """
 
 from __future__ import annotations
@@ -34,8 +40,28 @@ class TemplateConfig:
     seed: int = 0
     voxel: float = 0.003  # marching-cubes grid, metres
     base_vertices: int = 3600  # before Loop subdivision (the paper: 3,647)
-    herd_size: int = 120  # does sampled for the initial PCA shape space
-    max_components: int = 20
+    herd_plan: str = "wide"  # "wide" (the shipped space) or "saanen" (the single-cohort space)
+    herd_size: int | None = None  # does behind the space; None: the plan's (HERD_SIZES)
+    max_components: int | None = None  # None: the plan's (MAX_COMPONENTS)
+
+    def __post_init__(self) -> None:
+        if self.herd_plan not in HERD_PLANS:
+            raise ValueError(f"unknown herd plan {self.herd_plan!r}; the plans are {', '.join(HERD_PLANS)}")
+
+    @property
+    def does(self) -> int:
+        """Does behind the shape space."""
+        return HERD_SIZES[self.herd_plan] if self.herd_size is None else self.herd_size
+
+    @property
+    def components(self) -> int:
+        """The most shape components kept."""
+        return MAX_COMPONENTS[self.herd_plan] if self.max_components is None else self.max_components
+
+
+HERD_PLANS = ("wide", "saanen")
+HERD_SIZES = {"wide": 192, "saanen": 120}  # wide: 16 does of each of its 12 training populations
+MAX_COMPONENTS = {"wide": 24, "saanen": 20}  # wide: chosen by benchmarks/bench_shape_space.py
 
 
 def _probe_landmarks(mesh: trimesh.Trimesh, plan: BodyPlan) -> tuple[np.ndarray, np.ndarray]:
@@ -82,6 +108,22 @@ def build_surface(plan: BodyPlan, cfg: TemplateConfig) -> tuple[trimesh.Trimesh,
     return base, trimesh.Trimesh(verts, faces, process=False), S
 
 
+def factor_space(anatomy_dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The linearised factor space: one component per anatomy factor, its +1 SD displacement.
+
+    The rig of the ``"wide"`` plan carries it until the learned space replaces it.
+
+    Args:
+        anatomy_dirs: (N, 3, A) metres, :func:`goatlab.template.morph.anatomy_directions`.
+
+    Returns:
+        shapedirs (N, 3, A) ordered by RMS displacement, largest first, and shape_std (A,) metres RMS.
+    """
+    rms = np.sqrt((anatomy_dirs**2).sum(axis=1).mean(axis=0))
+    order = np.argsort(-rms, kind="stable")
+    return anatomy_dirs[:, :, order], rms[order]
+
+
 def build_template(cfg: TemplateConfig = TemplateConfig()) -> ModelData:
     """Build the whole model: surface, rig, landmarks, measurement keypoints, shape space.
 
@@ -106,12 +148,15 @@ def _build(cfg: TemplateConfig) -> ModelData:
     kp_faces, kp_bary = _closest_face_coords(mesh, np.stack([kp[n] for n in MEASUREMENT_KEYPOINT_NAMES]))
 
     corr = correspondence(plan.primitives, mesh.vertices)
-    rng = np.random.default_rng(cfg.seed)
-    herd = sample_herd(cfg.herd_size, rng)
-    disp = np.stack([shape_goat(corr, an) - mesh.vertices for an in herd])
-    shapedirs, shape_std = pca_shape_space(disp, cfg.max_components)
     anat = anatomy_directions(corr, mesh.vertices)
-    log.info("shape space: %d components from %d does", shapedirs.shape[2], len(herd))
+    if cfg.herd_plan == "saanen":
+        rng = np.random.default_rng(cfg.seed)
+        herd = sample_herd(cfg.does, rng)
+        disp = np.stack([shape_goat(corr, an) - mesh.vertices for an in herd])
+        shapedirs, shape_std = pca_shape_space(disp, cfg.components)
+        log.info("shape space: %d components from %d does", shapedirs.shape[2], len(herd))
+    else:
+        shapedirs, shape_std = factor_space(anat)
 
     f32 = np.float32
     return ModelData(
@@ -136,6 +181,7 @@ def _build(cfg: TemplateConfig) -> ModelData:
             "anatomy_sd": np.array([ANATOMY_SD[n] for n in GoatAnatomy.names()], dtype=f32),
             "anatomy_dirs": anat.astype(f32),
             "template_seed": np.array(cfg.seed),
+            "herd_plan": np.array(cfg.herd_plan),
             "base_faces": base.faces.astype(np.int32),
             "base_vertices": base.vertices.astype(f32),
         },

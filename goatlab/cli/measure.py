@@ -32,6 +32,13 @@ def cmd_info(args: argparse.Namespace) -> None:
         "landmark_names": [str(n) for n in model.landmark_names],
         "part_names": [str(n) for n in model.part_names],
         "mean_measurements": mean.to_json_dict(),
+        "shape_space": {
+            "components": model.num_betas,
+            "herd_plan": str(model.extras.get("herd_plan", "saanen")),
+            "herd_size": int(model.extras["shape_space_herd_size"]) if "shape_space_herd_size" in model.extras
+            else len(model.extras.get("shape_space_goat_ids", ())) or None,
+            "populations": [str(p) for p in model.extras.get("shape_space_populations", ())],
+        },
         "breeds": list(model.breeds),
         "shape_priors": ["population", *(f"breed:{b}" for b in model.breeds)],
     }
@@ -41,6 +48,10 @@ def cmd_info(args: argparse.Namespace) -> None:
     print(f"goat model: {info['model']}")
     print(f"  {info['vertices']} vertices, {info['faces']} faces, {info['joints']} joints, "
           f"{info['landmarks']} landmarks, {info['shape_components']} shape components")  # fmt: skip
+    space = info["shape_space"]
+    print(f"  shape space: {space['components']} components, {space['herd_plan']} herd"
+          + (f" of {space['herd_size']} does" if space["herd_size"] else "")
+          + (f" ({', '.join(space['populations'])})" if space["populations"] else ""))
     print("  shape priors: population" + (f"; breeds (--breed): {', '.join(model.breeds)}" if model.breeds else ""))
     print_measurements(mean, "the mean shape", as_json=False)
 

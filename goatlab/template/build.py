@@ -60,7 +60,7 @@ class TemplateConfig:
 
 
 HERD_PLANS = ("wide", "saanen")
-HERD_SIZES = {"wide": 192, "saanen": 120}  # wide: 16 does of each of its 12 training populations
+HERD_SIZES = {"wide": 96, "saanen": 120}  # wide: 8 does of each of its 12 training populations
 MAX_COMPONENTS = {"wide": 24, "saanen": 20}  # wide: chosen by benchmarks/bench_shape_space.py
 
 

@@ -56,7 +56,7 @@ from goatlab.io.errors import GoatlabInputError
 from goatlab.io.landmarks import read_landmarks
 from goatlab.io.meshes import load_mesh
 from goatlab.measure.measurements import MEASUREMENT_KEYS
-from goatlab.model import GoatModel, ModelData, load_model
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, ModelData, load_model
 from goatlab.synth import wide_herd
 from goatlab.synth.dataset import SynthConfig, write_frame_dir
 from goatlab.synth.herd import SyntheticGoat, rest_mesh, template_correspondence
@@ -259,7 +259,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(machine_line())
-    data = load_model(args.model)
+    data = load_model(args.model or DEFAULT_MODEL_PATH)
     print(f"model: {data.num_betas} shape components; breed priors: {', '.join(data.breeds) or 'none'}")
     for j, row in enumerate(args.rows):
         t = time.perf_counter()

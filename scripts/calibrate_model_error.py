@@ -1,0 +1,59 @@
+"""Measure the single-view model error that :data:`goatlab.fit.uncertainty.MODEL_ERROR_MM` holds.
+
+Cold single-frame fits (standing, side and oblique cameras at 1.5-2.5 m, the sensor model's noise
+and defects, under the population's prior) of does of the shipped space's training populations
+(:func:`goatlab.synth.wide_herd.training_herd`, drawn with a calibration seed that no benchmark
+uses). Prints each measure's RMS error (mm), the fits' median observed chamfer (the
+``TYPICAL_CHAMFER_MM`` that the std grows past) and its 90th percentile: paste them into
+``goatlab/fit/uncertainty.py`` after a change to the fit or the space.
+
+    .venv/bin/python scripts/calibrate_model_error.py [--does 12] [--seed 9001]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from goatlab.fit.observation import observe
+from goatlab.fit.rgbd import FrameFitter
+from goatlab.io.errors import GoatlabInputError
+from goatlab.measure.measurements import MEASUREMENT_KEYS
+from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
+from goatlab.synth.wide_herd import training_herd
+from goatlab.synth.single_view import single_view_cases
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--does", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=9001)
+    ap.add_argument("--model", default=str(DEFAULT_MODEL_PATH))
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    data = load_model(args.model)
+    fitter = FrameFitter(GoatModel(data))
+    rng = np.random.default_rng(args.seed)
+    errors, chamfers = [], []
+    for case in single_view_cases(data, training_herd(args.does, args.seed, data), ["standing"], 1, rng):
+        try:
+            fit = fitter.fit(observe(case.frame))
+        except GoatlabInputError as e:
+            print(f"{case.goat_id} {case.view}: refused: {e}")
+            continue
+        truth = case.gt_measurements.as_dict()
+        errors.append([fit.measurements.as_dict()[k] - truth[k] for k in MEASUREMENT_KEYS])
+        chamfers.append(fit.metrics["chamfer"])
+        print(f"{case.goat_id} {case.view}: chamfer {chamfers[-1]:.1f} "
+              + " ".join(f"{k} {e:+.1f}" for k, e in zip(MEASUREMENT_KEYS, errors[-1])), flush=True)  # fmt: skip
+    e = np.array(errors)
+    rms = np.sqrt((e**2).mean(axis=0))
+    print(f"\n{len(e)} fits of {args.does} does (seed {args.seed})")
+    print("MODEL_ERROR_MM = {" + ", ".join(f'"{k}": {r:.1f}' for k, r in zip(MEASUREMENT_KEYS, rms)) + "}")
+    print(f"TYPICAL_CHAMFER_MM = {np.median(chamfers):.1f}  (90th percentile {np.percentile(chamfers, 90):.1f} mm)")
+
+
+if __name__ == "__main__":
+    main()

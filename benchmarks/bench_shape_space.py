@@ -33,7 +33,7 @@ from goatlab.template.anatomy import sample_herd  # noqa: E402
 from goatlab.template.build import TemplateConfig, build_template  # noqa: E402
 from goatlab.template.morph import shape_goat  # noqa: E402
 
-TOLERANCE_MM = 0.1  # the rule: the fewest K whose mean held-out error is within this of the best K's
+GAIN_MM = 0.05  # the rule (an elbow): the first K after which one more component gains less than this on the held-out sets
 
 
 def _cached(cache: Path | None, name: str, make) -> np.ndarray:
@@ -57,11 +57,11 @@ def _curves(name: str, goats: np.ndarray, mean: np.ndarray, shapedirs: np.ndarra
     """Every curve of one space (NaN past its K), K = 1 .. k_max."""
     k = min(shapedirs.shape[2], k_max)
     pad = lambda a: np.concatenate([a[:k_max], np.full(max(0, k_max - len(a)), np.nan)])  # noqa: E731
-    var = (shapedirs[:, :, :k].astype(np.float64) ** 2).sum(axis=(0, 1)) / len(goats)
+    var = (shapedirs[:, :, :k].astype(np.float64) ** 2).sum(axis=(0, 1))  # per doe, m^2 (betas unit variance)
     out = {"compactness": pad(np.cumsum(var) / total), "loo": pad(generalisation(goats, k)),
            "specificity": pad(specificity(goats, mean, shapedirs[:, :, :k]))}  # fmt: skip
     for set_name, meshes in held.items():
-        out[set_name] = pad(reconstruction_error(meshes, mean, shapedirs[:, :, :k]))
+        out[set_name] = pad(reconstruction_error(meshes, mean, shapedirs[:, :, :k], align=False))  # both in the model frame
     print(f"{name}: {len(goats)} does, {shapedirs.shape[2]} components")
     return out
 
@@ -111,16 +111,17 @@ def main() -> None:
                 row.append("-" if np.isnan(x) else f"{x:.3f}" if c == "compactness" else f"{x:.2f}")
         print(f"{k + 1} | " + " | ".join(row))
     held_mean = np.nanmean([curves["new"]["held_body_plans"], curves["new"]["held_deformations"]], axis=0)
-    best = float(np.nanmin(held_mean))
-    chosen = int(np.flatnonzero(held_mean <= best + TOLERANCE_MM)[0]) + 1
-    print(f"\nchosen K = {chosen}: the fewest components whose mean held-out error ({held_mean[chosen - 1]:.2f} mm) is "
-          f"within {TOLERANCE_MM} mm of the best K's ({best:.2f} mm, K = {int(np.nanargmin(held_mean)) + 1}); "
-          f"specificity there {curves['new']['specificity'][chosen - 1]:.2f} mm, "
-          f"compactness {curves['new']['compactness'][chosen - 1]:.3f}")  # fmt: skip
-    for c in cols[1:]:
-        print(f"  at K = {chosen}: {c} old {curves['old'][c][min(chosen, 20) - 1]:.2f} (K = {min(chosen, 20)}) "
-              f"new {curves['new'][c][chosen - 1]:.2f} mm")  # fmt: skip
-
+    gain = held_mean[:-1] - held_mean[1:]
+    small = np.flatnonzero(gain < GAIN_MM)
+    chosen = int(small[0]) + 1 if len(small) else args.max_k
+    print(f"\nchosen K = {chosen}: the first K after which one more component lowers the mean held-out error by "
+          f"less than {GAIN_MM} mm (mean held-out {held_mean[chosen - 1]:.2f} mm; {held_mean[-1]:.2f} mm at K = "
+          f"{args.max_k}); specificity there {curves['new']['specificity'][chosen - 1]:.2f} mm, "
+          f"compactness {curves['new']['compactness'][chosen - 1]:.3f}; shipped K = {TemplateConfig().components}")  # fmt: skip
+    k_old = old.num_betas
+    for c in cols:
+        print(f"  {c}: old {curves['old'][c][k_old - 1]:.3f} (its K = {k_old}), new {curves['new'][c][k_old - 1]:.3f} "
+              f"(K = {k_old}), {curves['new'][c][chosen - 1]:.3f} (K = {chosen})")  # fmt: skip
 
 if __name__ == "__main__":
     main()

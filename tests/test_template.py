@@ -74,7 +74,8 @@ def test_mean_measurements_within_3_percent_of_the_paper(model_data: ModelData) 
     herd_mean = measure_model_mesh(model_data, model_data.v_template.astype(np.float64)).as_dict()
     for key, value in herd_mean.items():
         published = [POPULATIONS[p].means_mm[key] for p in TRAINING_POPULATIONS if key in POPULATIONS[p].means_mm]
-        assert min(published) < value < max(published), (key, value)
+        if len(published) >= 2:  # chest and hip width: only the cohort publishes them
+            assert min(published) < value < max(published), (key, value)
 
 
 def test_joints_inside_the_body(model_data: ModelData) -> None:

@@ -128,6 +128,7 @@ def learn_shape_space(
     goat_ids: Sequence[str],
     base: ModelData,
     max_components: int = DEFAULT_MAX_COMPONENTS,
+    align: bool = True,
 ) -> LearnedSpace:
     """Learn a shape space from rest-pose registrations and make it a complete model.
 
@@ -137,6 +138,10 @@ def learn_shape_space(
         base: the model the registrations were fitted with: its template is the alignment target,
             and its faces, rig, landmarks, keypoints and parts go into the new model.
         max_components: upper bound on K; K = min(max_components, goats - 1).
+        align: align each mesh rigidly onto the base template first (registrations); False for meshes
+            already in the model's frame, standing on the floor (synthetic rest meshes): Procrustes
+            would centre a small goat on the template's centroid, lifting her hooves off the floor,
+            and the components would carry that lift.
 
     Returns:
         The learned space; save ``.model`` with :func:`goatlab.model.save_model`.
@@ -154,7 +159,8 @@ def learn_shape_space(
         raise ValueError(f"{len(goat_ids)} goat ids for {len(v)} meshes")
     if max_components < 1:
         raise GoatlabInputError(f"the number of components must be at least 1, got {max_components}")
-    ids, goats, counts = average_per_goat(align_rigid(v, base.v_template.astype(np.float64)), goat_ids)
+    aligned = align_rigid(v, base.v_template.astype(np.float64)) if align else v
+    ids, goats, counts = average_per_goat(aligned, goat_ids)
     if len(ids) < 2:
         raise GoatlabInputError(f"a shape space needs registrations of at least 2 goats, got {len(ids)} ({ids[0]})")
     total = float(((goats - goats.mean(axis=0)) ** 2).sum()) / len(goats)  # m^2 per goat
@@ -247,9 +253,10 @@ def generalisation(goats: np.ndarray, max_components: int) -> np.ndarray:
     return errors.mean(axis=0)
 
 
-def reconstruction_error(meshes: np.ndarray, mean: np.ndarray, shapedirs: np.ndarray) -> np.ndarray:
+def reconstruction_error(meshes: np.ndarray, mean: np.ndarray, shapedirs: np.ndarray, align: bool = True) -> np.ndarray:
     """Error of shapes the space never saw, for K = 1 .. K_max: each mesh rigidly aligned onto
-    ``mean`` (:func:`align_rigid`), reconstructed by least squares from the first K components.
+    ``mean`` (:func:`align_rigid`; ``align=False`` for a space learned without alignment, meshes in
+    its frame), reconstructed by least squares from the first K components.
 
     Args:
         meshes: (S, N, 3) metres, in correspondence with ``mean``.
@@ -259,7 +266,8 @@ def reconstruction_error(meshes: np.ndarray, mean: np.ndarray, shapedirs: np.nda
     Returns:
         (K_max,) mean vertex error, mm, averaged over the meshes.
     """
-    x = (align_rigid(np.asarray(meshes, dtype=np.float64), mean) - mean).reshape(len(meshes), -1)
+    m = np.asarray(meshes, dtype=np.float64)
+    x = ((align_rigid(m, mean) if align else m) - mean).reshape(len(meshes), -1)
     d = shapedirs.astype(np.float64).reshape(x.shape[1], -1)
     out = np.empty(d.shape[1])
     for k in range(1, d.shape[1] + 1):

@@ -1,12 +1,12 @@
 """The shipped shape space: a PCA learned from the wide herd's rest meshes (:mod:`goatlab.synth.wide_herd`).
 
 The training does' rest surfaces (:func:`goatlab.synth.herd.rest_mesh`, already in correspondence
-with the rig's topology) go through :func:`goatlab.fit.shape_space.learn_shape_space` as
-registrations would: rigid Procrustes onto the rig's template, the herd's mean becomes
-``v_template`` (so the prior N(0, I) is centred on the herd), the PCA about it gives ``shapedirs``.
-The mean is then set on the floor (z = 0 at its lowest vertex), as the template stands: the
-alignment centres each doe on the template, and the herd is smaller on average than the template's
-doe. The rig (weights, joint regressor, landmarks, keypoints, parts) stays the template's: joints are
+with the rig's topology and in the model's frame, standing on the floor) go through
+:func:`goatlab.fit.shape_space.learn_shape_space` without its rigid alignment (``align=False``:
+Procrustes would centre a kid on the template's centroid and lift her hooves ~10 cm, a lift the
+components would carry): the herd's mean becomes ``v_template`` (so the prior N(0, I) is centred
+on the herd), the PCA about it gives ``shapedirs``. The mean is set on the floor (z = 0 at its
+lowest vertex, a sub-millimetre shift). The rig (weights, joint regressor, landmarks, keypoints, parts) stays the template's: joints are
 regressed from the new mean, and landmarks and keypoints are (face, barycentric) points of the
 topology; the template the rig was built on is kept as ``extras["rig_template"]``
 (:attr:`goatlab.model.model_file.ModelData.rig_template`), which the synthetic goats are morphed from.
@@ -53,7 +53,7 @@ def space_from_rest(rig: ModelData, rest: np.ndarray, goats: Sequence[WideGoat],
     The mean stands on the floor; the extras record the rig template, the herd plan, its size, seed
     and populations.
     """
-    learned = learn_shape_space(rest, [g.goat_id for g in goats], rig, max_components=components)
+    learned = learn_shape_space(rest, [g.goat_id for g in goats], rig, max_components=components, align=False)
     mean = learned.model.v_template.astype(np.float64)
     mean[:, 2] -= mean[:, 2].min()
     pops = sorted({g.population for g in goats}, key=lambda p: (TRAINING_POPULATIONS + (p,)).index(p))

@@ -35,7 +35,9 @@ def test_breed_fields_round_trip_and_are_checked(with_breeds: ModelData, tmp_pat
     assert with_breeds.breed_mean.shape == (2, k) and with_breeds.breed_cov.shape == (2, k, k)
     assert (np.linalg.eigvalsh(with_breeds.breed_cov) >= COV_FLOOR - 1e-9).all()
     kid = with_breeds.breed_mean[1]
-    assert kid[0] < -2  # a kid is small: the space's first (size) component well below the Saanen cohort's
+    # A kid is small: the space's first (size) component well below the wide herd's mean (-1.95 measured;
+    # the herd holds kids and yearlings, so she sits less far out than in the cohort-only space, below -2).
+    assert kid[0] < -1.5
     back = load_model(save_model(with_breeds, tmp_path / "m.npz"))
     for name in ("breed_names", "breed_mean", "breed_cov"):
         assert np.array_equal(getattr(back, name), getattr(with_breeds, name)), name
@@ -80,8 +82,10 @@ def test_an_unknown_breed_is_refused_in_one_line(with_breeds: ModelData, model_d
 
 
 def test_a_held_out_breed_fits_closer_under_its_own_prior(with_breeds: ModelData) -> None:
-    """One Moroccan doe (a body plan the Saanen space never saw), side view, cold: the population prior
-    pulls her chest to the Saanen barrel (girth about 240 mm too large when measured), hers does not."""
+    """One Moroccan doe (a body plan the wide space never saw), side view, cold: her own prior fits her
+    girth closer than the population's. The Saanen-cohort space's population prior pulled her chest to the
+    Saanen barrel (girth about 240 mm too large); the wide space's holds her within 60 mm (31 mm measured,
+    29 under her prior)."""
     torch.set_num_threads(1)
     rng = np.random.default_rng(108)
     goats = sample_breed_herd(BREEDS["moroccan"], 1, rng, with_breeds)
@@ -92,4 +96,4 @@ def test_a_held_out_breed_fits_closer_under_its_own_prior(with_breeds: ModelData
         fit = FrameFitter(GoatModel(with_breeds, breed=breed)).fit(observe(case.frame))
         errors[breed] = abs(fit.measurements.chest_girth - truth)
         assert fit.shape_prior == ("population" if breed is None else "breed:moroccan")
-    assert errors["moroccan"] < errors[None] - 50.0, errors
+    assert errors[None] < 60.0 and errors["moroccan"] < errors[None], errors

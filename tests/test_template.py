@@ -189,7 +189,6 @@ def _same(got: np.ndarray, want: np.ndarray, name: str) -> None:
         np.testing.assert_array_equal(got, want, err_msg=name)
 
 
-@pytest.mark.slow  # about a minute: the rig and a 12-doe space
 def test_shipped_rig_regenerates_and_records_its_space(model_data: ModelData) -> None:
     """`goatlab template` rebuilds the shipped rig exactly, and a space from a small wide herd the same
     way; the shipped file records the build (plan, seed, herd size, populations). The full rebuild

@@ -8,11 +8,11 @@ the same against the ground-truth surface, and seconds per scan:
 
 - ``mean template``: no shape space (betas held at 0; pose, scale and the displacement field free),
   the paper's SMAL row;
-- ``initial space``: the shipped model's space (from the template generator);
+- ``initial space``: the shipped model's space (the wide herd's, ``goatlab.synth.wide_space``);
 - ``learned space``: PCA of the train registrations returned to the rest pose (``goatlab shape-space``).
 
 Registrations run on a local Dask cluster (one worker per core). Run:
-    .venv/bin/python benchmarks/bench_register.py [--goats 12] [--data out/bench_register]
+    .venv/bin/python benchmarks/bench_register.py [--goats 12] [--data out/bench_register] [--rows initial\ space ...]
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from common import machine_line  # noqa: E402
 
 LEARN = ("standing", "walking")
+ROWS = ("mean template", "initial space", "learned space")
 IN_SHAPE_TEST = "head_lowering"
 
 
@@ -76,12 +77,25 @@ def table_row(name: str, rows: list[dict]) -> str:
             f"{good} good")  # fmt: skip
 
 
+def learn_space(learn, args) -> Path:
+    """Register the train scans and learn a space from them (``goatlab shape-space``); its model file."""
+    t = time.perf_counter()
+    register_all(learn, args.data / "fits_learn", None, args.workers)
+    rest, goat_ids, _ = rest_shapes_from_fits([args.data / "fits_learn"], load_model(DEFAULT_MODEL_PATH))
+    space = learn_shape_space(rest, goat_ids, load_model(DEFAULT_MODEL_PATH), 48)
+    learned = save_model(space.model, args.data / "learned.npz", keep_previous=False)
+    print(f"learned a {space.num_components}-component space from {len(set(goat_ids))} goats in "
+          f"{time.perf_counter() - t:.0f} s")  # fmt: skip
+    return learned
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--goats", type=int, default=12)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--data", type=Path, default=Path("out/bench_register"))
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS), help="the models to register with")
     args = ap.parse_args()
     print(machine_line())
     data = args.data / "dataset"
@@ -97,16 +111,9 @@ def main() -> None:
     print(f"{len(learn)} scans to learn from ({len({e.goat_id for e in learn})} goats), {len(in_shape)} in-shape "
           f"and {len(out_shape)} out-of-shape test scans")  # fmt: skip
 
-    t = time.perf_counter()
-    register_all(learn, args.data / "fits_learn", None, args.workers)
-    rest, goat_ids, _ = rest_shapes_from_fits([args.data / "fits_learn"], load_model(DEFAULT_MODEL_PATH))
-    space = learn_shape_space(rest, goat_ids, load_model(DEFAULT_MODEL_PATH), 48)
-    learned = save_model(space.model, args.data / "learned.npz", keep_previous=False)
-    print(f"learned a {space.num_components}-component space from {len(set(goat_ids))} goats in "
-          f"{time.perf_counter() - t:.0f} s")  # fmt: skip
-
-    models = {"mean template": mean_only_model(args.data / "mean_only.npz"), "initial space": None,
-              "learned space": learned}  # fmt: skip
+    models = {"mean template": lambda: mean_only_model(args.data / "mean_only.npz"), "initial space": lambda: None,
+              "learned space": lambda: learn_space(learn, args)}  # fmt: skip
+    models = {name: make() for name, make in models.items() if name in args.rows}
     for split, test in (("in-shape", in_shape), ("out-of-shape", out_shape)):
         print(f"{split} ({len(test)} scans):")
         floor = [M.mesh_to_scan(load_mesh(e.scan.parent / "gt" / "mesh.ply", units="m"), load_mesh(e.scan, units="m"))

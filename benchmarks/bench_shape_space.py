@@ -7,8 +7,14 @@ doe, mm); then the K chosen and the rule. The wide herd is drawn by ``goatlab.sy
 (rest meshes about 1.3 s a doe on one core: the time is printed); the old space is the one the
 ``saanen`` herd plan builds (``--old-model``, else built here: its herd's morphs are regenerated).
 
+With ``--registration N``, what registration loses: N more does of the training populations, each
+captured standing in the eight-camera corridor (the sensor model, TSDF fusion), registered as
+``goatlab register`` does with the fused scan's landmarks (the shipped model), and a space learned
+from the N registrations' rest meshes against one learned from the same does' true rest meshes:
+the registrations' own error against the truth, and both spaces' held-out error per K.
+
     OMP_NUM_THREADS=1 python benchmarks/bench_shape_space.py [--herd 192] [--held-out 24] [--seed 0]
-        [--max-k 48] [--old-model OLD.npz] [--cache DIR]
+        [--max-k 48] [--old-model OLD.npz] [--cache DIR] [--registration N]
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine_line  # noqa: E402
 
-from goatlab.fit.shape_space import generalisation, reconstruction_error, specificity  # noqa: E402
+from goatlab.fit.shape_space import align_rigid, generalisation, reconstruction_error, specificity  # noqa: E402
 from goatlab.model import DEFAULT_MODEL_PATH, ModelData, load_model  # noqa: E402
 from goatlab.synth.herd import template_correspondence  # noqa: E402
 from goatlab.synth.wide_herd import held_out_body_plans, held_out_deformations, training_herd  # noqa: E402
@@ -66,6 +72,59 @@ def _curves(name: str, goats: np.ndarray, mean: np.ndarray, shapedirs: np.ndarra
     return out
 
 
+def registered_rest(goats, rest: np.ndarray, model: ModelData, seed: int) -> np.ndarray:
+    """(G, N, 3) metres: each doe's registration's rest mesh (eight-view corridor capture of her
+    standing, fused, registered with the fused scan's landmarks under ``model``)."""
+    import tempfile
+
+    from goatlab.capture.sim.corridor import corridor_cameras
+    from goatlab.fit.register import Scan, register_scan
+    from goatlab.io.landmarks import read_landmarks
+    from goatlab.io.meshes import load_mesh
+    from goatlab.model import GoatModel
+    from goatlab.synth.dataset import SynthConfig, write_frame_dir
+    from goatlab.synth.sequences import sequence
+
+    goat_model, out = GoatModel(model), []
+    for i, (goat, r) in enumerate(zip(goats, rest)):
+        rng = np.random.default_rng([seed, i])
+        with tempfile.TemporaryDirectory() as tmp:
+            capture = Path(tmp)
+            write_frame_dir(capture, model, goat, r, next(iter(sequence("standing", 1, rng))), "standing", 0,
+                            corridor_cameras(8, rng), SynthConfig(), rng)  # fmt: skip
+            scan = Scan.from_geometry(load_mesh(capture / "scan.ply"), str(capture / "scan.ply"))
+            reg = register_scan(scan, read_landmarks(capture / "scan.landmarks.json"), goat_model)
+        out.append(reg.rest_vertices)
+        print(f"  registered {goat.goat_id}: chamfer {reg.metrics['chamfer']:.2f} mm, rest error "
+              f"{1000 * np.linalg.norm(reg.rest_vertices - r, axis=1).mean():.2f} mm", flush=True)  # fmt: skip
+    return np.stack(out)
+
+
+def registration_loss(n: int, seed: int, rig: ModelData, held: dict[str, np.ndarray], cache: Path | None) -> None:
+    """Print what learning from registrations loses against learning from the true rest meshes."""
+    goats = training_herd(n, seed + 1, rig)
+    truth = _cached(cache, f"reg_truth_{n}_{seed}", lambda: herd_rest_meshes(goats, rig))
+    t0 = time.perf_counter()
+    shipped = load_model(DEFAULT_MODEL_PATH)
+    registered = _cached(cache, f"reg_rest_{n}_{seed}", lambda: registered_rest(goats, truth, shipped, seed))
+    err = 1000 * np.linalg.norm(registered - truth, axis=2).mean(axis=1)
+    aligned = np.stack([align_rigid(r[None], t)[0] for r, t in zip(registered, truth)])
+    err_aligned = 1000 * np.linalg.norm(aligned - truth, axis=2).mean(axis=1)
+    print(f"\nregistration: {n} does in {time.perf_counter() - t0:.0f} s; their rest meshes against the truth "
+          f"{err.mean():.2f} +- {err.std():.2f} mm mean vertex error (max {err.max():.2f}), rigidly aligned "
+          f"{err_aligned.mean():.2f} mm")  # fmt: skip
+    spaces = {}
+    for name, meshes in (("true rest meshes", truth), ("registrations", registered)):
+        model, learned = space_from_rest(rig, meshes, goats, n - 1, seed)
+        # aligned onto each space's mean: a registration's frame may sit millimetres off the truth's
+        spaces[name] = {k: reconstruction_error(v, model.v_template.astype(np.float64), model.shapedirs, align=True)
+                        for k, v in held.items()}  # fmt: skip
+    print(f"K | {' | '.join(f'{s} {h}' for h in held for s in ('truth', 'registered'))}   (mm, held-out mean vertex error)")
+    for k in range(n - 1):
+        cells = [f"{spaces[s][h][k]:.2f}" for h in held for s in ("true rest meshes", "registrations")]
+        print(f"{k + 1} | " + " | ".join(cells))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--herd", type=int, default=192)
@@ -74,6 +133,8 @@ def main() -> None:
     parser.add_argument("--max-k", type=int, default=48)
     parser.add_argument("--old-model", type=Path, default=None, help="the saanen-plan model (default: built here)")
     parser.add_argument("--cache", type=Path, default=None, help="keep the drawn rest meshes here between runs")
+    parser.add_argument("--registration", type=int, default=0, metavar="N",
+                        help="also register N does' corridor scans and learn a space from them")
     args = parser.parse_args()
     print(machine_line())
     rig = _rig(load_model(DEFAULT_MODEL_PATH))
@@ -118,6 +179,8 @@ def main() -> None:
           f"less than {GAIN_MM} mm (mean held-out {held_mean[chosen - 1]:.2f} mm; {held_mean[-1]:.2f} mm at K = "
           f"{args.max_k}); specificity there {curves['new']['specificity'][chosen - 1]:.2f} mm, "
           f"compactness {curves['new']['compactness'][chosen - 1]:.3f}; shipped K = {TemplateConfig().components}")  # fmt: skip
+    if args.registration:
+        registration_loss(args.registration, args.seed, rig, held, args.cache)
     k_old = old.num_betas
     for c in cols:
         print(f"  {c}: old {curves['old'][c][k_old - 1]:.3f} (its K = {k_old}), new {curves['new'][c][k_old - 1]:.3f} "

@@ -16,7 +16,7 @@ from goatlab.fit.rgbd import FrameFitter
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import GoatModel, ModelData, load_model, save_model
 from goatlab.model.pca import ShapePrior
-from goatlab.synth.breed_priors import COV_FLOOR, with_breed_priors
+from goatlab.synth.breed_priors import PSEUDO_DOES, with_breed_priors
 from goatlab.synth.breeds import BREEDS, sample_breed_herd
 from goatlab.synth.wide_herd import POPULATIONS
 from goatlab.synth.single_view import single_view_cases
@@ -33,7 +33,10 @@ def test_breed_fields_round_trip_and_are_checked(with_breeds: ModelData, tmp_pat
     assert with_breeds.breeds == ("moroccan", "saanen_kid")
     k = with_breeds.num_betas
     assert with_breeds.breed_mean.shape == (2, k) and with_breeds.breed_cov.shape == (2, k, k)
-    assert (np.linalg.eigvalsh(with_breeds.breed_cov) >= COV_FLOOR - 1e-9).all()
+    # one covariance for both: the 12 does' scatter about their breed's mean with 2 K pseudo-does of N(0, I)
+    assert np.array_equal(with_breeds.breed_cov[0], with_breeds.breed_cov[1])
+    n0 = PSEUDO_DOES * k
+    assert (np.linalg.eigvalsh(with_breeds.breed_cov) >= n0 / (12 - 2 + n0) - 1e-9).all()
     kid = with_breeds.breed_mean[1]
     # A kid is small: the space's first (size) component well below the wide herd's mean (-1.95 measured;
     # the herd holds kids and yearlings, so she sits less far out than in the cohort-only space, below -2).

@@ -15,7 +15,9 @@ from goatlab.cli import main
 from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.io.landmarks import Landmark, LandmarkSet, write_landmarks, write_pp
 from goatlab.io.meshes import save_mesh
+from goatlab.measure.goat import measure_model_mesh
 from goatlab.model import ModelData
+from goatlab.synth.wide_herd import POPULATIONS, TRAINING_POPULATIONS
 
 from conftest import REPO, SHARED_DATA
 
@@ -33,7 +35,9 @@ def test_info_json(capsys) -> None:
     assert 12_000 <= info["vertices"] <= 16_000 and len(info["joint_names"]) == 41 and len(info["landmark_names"]) == 32
     mm = info["mean_measurements"]
     assert mm["format"] == "goatlab.measurements/1" and mm["units"] == "mm"
-    assert mm["body_height"] == pytest.approx(715, rel=0.03)
+    # The shipped mean is the wide training herd's: between its populations' mean withers heights.
+    heights = [POPULATIONS[p].means_mm["body_height"] for p in TRAINING_POPULATIONS]
+    assert min(heights) < mm["body_height"] < max(heights)
 
 
 def test_console_script_runs() -> None:
@@ -41,8 +45,8 @@ def test_console_script_runs() -> None:
     assert "41 joints" in r.stdout
 
 
-def _template_landmarks(model: ModelData) -> LandmarkSet:
-    pts = model.landmark_positions(model.v_template)
+def _template_landmarks(model: ModelData, vertices: np.ndarray) -> LandmarkSet:
+    pts = model.landmark_positions(vertices)
     return LandmarkSet([Landmark(str(n), "placed", p.astype(float)) for n, p in zip(model.landmark_names, pts)], "m", "x")
 
 
@@ -64,10 +68,12 @@ def test_measure_model_mesh_fit_folder_and_foreign_mesh(capsys, tmp_path, model_
     (tmp_path / "fit" / "fit.json").unlink()
     code, _, err = _run(capsys, "measure", str(tmp_path / "fit"))
     assert code == 2 and "unfinished fit" in err
-    # The base mesh before subdivision is another topology: measured from landmarks, in millimetres.
+    # The rig template's base mesh before subdivision is another topology: measured from the rig
+    # template's landmarks, in millimetres, it measures as the rig template on the model's topology.
     base = trimesh.Trimesh(model_data.extras["base_vertices"] * 1000.0, model_data.extras["base_faces"], process=False)
     save_mesh(tmp_path / "scan_mm.ply", base.vertices, base.faces)
-    lms = _template_landmarks(model_data)
+    lms = _template_landmarks(model_data, model_data.rig_template)
+    rig = measure_model_mesh(model_data, model_data.rig_template).as_dict()
     write_landmarks(tmp_path / "scan.landmarks.json", lms.in_units("mm"))
     write_pp(tmp_path / "scan.pp", lms)
     for lmk_file in ("scan.landmarks.json", "scan.pp"):
@@ -75,7 +81,7 @@ def test_measure_model_mesh_fit_folder_and_foreign_mesh(capsys, tmp_path, model_
         other = json.loads(out)
         assert code == 0
         for k in ("body_length", "body_height", "hip_height", "chest_width", "hip_width", "chest_girth"):
-            assert other[k] == pytest.approx(m[k], rel=0.03), (lmk_file, k)
+            assert other[k] == pytest.approx(rig[k], rel=0.03), (lmk_file, k)
 
 
 @pytest.mark.parametrize(

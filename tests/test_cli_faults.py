@@ -15,6 +15,7 @@ import pytest
 
 from goatlab.cli import main
 from goatlab.io.meshes import save_mesh
+from goatlab.measure.goat import measure_model_mesh
 from goatlab.model import ModelData
 
 from conftest import REPO
@@ -132,7 +133,8 @@ def test_wrong_units_are_refused_not_measured(capsys, tmp_path, model_data: Mode
     mm = tmp_path / "rest_mm.ply"
     save_mesh(mm, model_data.v_template * 1000.0, model_data.f)
     assert main(["measure", str(mm), "--json"]) == 0  # millimetres are recognised from the size
-    assert json.loads(capsys.readouterr().out)["body_length"] == pytest.approx(783, abs=5)
+    mean = measure_model_mesh(model_data, model_data.v_template).body_length
+    assert json.loads(capsys.readouterr().out)["body_length"] == pytest.approx(mean, abs=5)
     assert "wrong units" in _refusal(capsys, ["measure", str(mm), "--units", "m"], "rest_mm.ply")
     tiny = tmp_path / "rest_km.ply"
     save_mesh(tiny, model_data.v_template * 1e-3, model_data.f)

@@ -25,7 +25,7 @@ from goatlab.fit.optimise import FitParams
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.herd import HerdDB, HerdRecord
 from goatlab.herd.goat_prior import (
-    REGISTRATION_SHAPE_MM, SINGLE_VIEW_SHAPE_MM, choose_prior, component_var, goat_prior, growth_cov,
+    REGISTRATION_SHAPE_MM, SINGLE_VIEW_SHAPE_MM, choose_prior, component_var, goat_prior, growth_cov, months_between,
 )
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel, ModelData
@@ -59,18 +59,22 @@ def _record(herd: Path, folder: Path | None, command: str, when: str, quality: s
                                    None if folder is None else str(folder)))  # fmt: skip
 
 
-def test_the_mean_is_her_registration_s_betas_and_the_covariance_grows(model_data: ModelData, tmp_path) -> None:
+def test_the_mean_is_her_registered_shape_and_the_covariance_grows(model_data: ModelData, tmp_path) -> None:
     herd = tmp_path / "herd.sqlite"
     b = _betas(model_data, 1)
     _record(herd, _fit_folder(tmp_path / "reg", model_data, b), "register", "2026-05-01")
     same_day = goat_prior(herd, "G17", model_data, "2026-05-01")
     assert same_day.prior.name == "goat:G17 (register 2026-05-01, 1 record)" and same_day.from_herd
-    assert np.allclose(same_day.prior.mean, b, atol=1e-9)  # her betas, in the same space at scale 1
+    # her registered surface projected into the space (a registration's betas are not taken): her
+    # betas, in the same space at scale 1, to the float32 rounding of rest.ply
+    assert same_day.used[0].how == "projected" and np.allclose(same_day.prior.mean, b, atol=1e-5)
     floor = np.minimum(component_var(model_data, REGISTRATION_SHAPE_MM), 1.0)
     assert np.allclose(same_day.prior.cov, np.diag(floor), atol=1e-12)  # no time, no posterior: the floor
     later = goat_prior(herd, "G17", model_data, "2026-11-01")  # six months on: looser, never past N(0, I)
     grown = np.diag(later.prior.cov) - np.diag(same_day.prior.cov)
-    assert grown.min() > -1e-3 and grown[0] > 0.5  # those at the cap of 1 stay there (to the cap's rotation)
+    six_months = np.diag(growth_cov(model_data, months_between("2026-05-01", "2026-11-01")))
+    assert grown.min() > -1e-3  # those at the cap of 1 stay there (to the cap's rotation)
+    assert grown[0] == pytest.approx(six_months[0], rel=0.05)  # the size component, well under the cap
     assert np.trace(later.prior.cov) > np.trace(same_day.prior.cov) + 1
     assert np.linalg.eigvalsh(later.prior.cov).max() <= 1.0 + 1e-9
     assert np.trace(growth_cov(model_data, 12.0)) > np.trace(growth_cov(model_data, 1.0)) > 0

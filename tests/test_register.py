@@ -139,7 +139,7 @@ def test_bad_landmarks_are_refused(goat, scan):
 
 
 def test_a_box_is_not_reported_as_a_good_goat(goat):
-    box = trimesh.creation.box(extents=(0.9, 0.3, 0.6)).subdivide().subdivide().subdivide()
+    box = trimesh.creation.box(extents=(0.9, 0.3, 0.6)).subdivide_to_size(0.01)  # vertices within a centimetre
     box.apply_translation([0.1, 0.0, 0.6])
     rng = np.random.default_rng(0)
     rest = goat.data.landmark_positions(goat.data.v_template.astype(float))

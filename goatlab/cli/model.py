@@ -293,7 +293,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="the herd behind the shape space: the wide herd of 12 populations (default), or the paper's "
                         "Saanen cohort alone (the space shipped before)")
     p.add_argument("--herd", type=at_least(3), default=None,
-                   help="does sampled for the shape space (default: wide 192, saanen 120)")
+                   help="does sampled for the shape space (default: wide 96, saanen 120)")
     p.set_defaults(func=cmd_template)
 
     p = sub.add_parser("model", help="a model's rig out to a skinned glTF (Blender) and the edited rig back")

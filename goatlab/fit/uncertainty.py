@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from goatlab import tolerances as tol
 from goatlab.fit.frame_terms import FrameTerms
 from goatlab.fit.losses import Pairs
 from goatlab.fit.optimise import FitParams
@@ -21,6 +22,7 @@ from goatlab.fit.subset import SubsetGoat
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model.model_file import ModelData
+from goatlab.model.pca import ShapePrior
 
 # Per-measure error of single-frame fits that the posterior does not see (the unseen far side,
 # detail outside the shape space), added in quadrature: the RMS error of 18 cold single-frame fits
@@ -29,6 +31,9 @@ from goatlab.model.model_file import ModelData
 MODEL_ERROR_MM = {"body_length": 10.5, "body_height": 6.0, "hip_height": 10.5, "chest_width": 16.5,
                   "hip_width": 17.5, "chest_girth": 28.5}  # fmt: skip
 TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)
+# What a prior that knows the goat still leaves of the model error (the fit's own error: detail
+# outside the space, pose, noise): measured with her own prior (benchmarks/bench_shape.py).
+MODEL_ERROR_FLOOR_SHARE = 0.5
 LOG_SCALE_SD = 0.05  # the posterior's prior on the log scale: size belongs to the shape space (scale_to_one)
 
 
@@ -82,7 +87,8 @@ def shape_uncertainty(
     through ``dm``; and what the views cannot tell, the measured model error
     (:data:`MODEL_ERROR_MM`, or ``model_error``), grown in proportion to the residual past
     :data:`TYPICAL_CHAMFER_MM`: a goat the shape space cannot express leaves a larger residual, and
-    its measures are off by more. A tighter shape prior (a goat's own) shrinks the first part only.
+    its measures are off by more. A tighter shape prior (a breed's, a goat's own) shrinks both: the
+    first through its information, the second by :func:`prior_share`.
     """
     model_error = MODEL_ERROR_MM if model_error is None else model_error
     misfit = max(1.0, chamfer_mm / TYPICAL_CHAMFER_MM) if np.isfinite(chamfer_mm) else np.inf
@@ -91,8 +97,26 @@ def shape_uncertainty(
         return ShapeUncertainty({key: float("nan") for key in MEASUREMENT_KEYS}, None)
     cov = np.linalg.inv(info)
     var = np.einsum("mi,ij,mj->m", dm, cov, dm)
-    std = {key: float(np.sqrt(v + (model_error[key] * misfit) ** 2)) for key, v in zip(MEASUREMENT_KEYS, var)}
+    share = prior_share(goat.model.shape_prior, dm[:, : goat.model.num_betas])
+    std = {key: float(np.sqrt(v + (model_error[key] * s * misfit) ** 2))
+           for key, v, s in zip(MEASUREMENT_KEYS, var, share)}  # fmt: skip
     return ShapeUncertainty(std, 0.5 * (cov + cov.T))
+
+
+def prior_share(prior: ShapePrior, dm_betas: np.ndarray) -> np.ndarray:
+    """(6,) how much of the model error each measure keeps under ``prior``: the prior's standard
+    deviation of the measure against the population's (``sqrt(d S d') / sqrt(d d')`` for the
+    measure's row ``d`` of ``dm_betas`` (6, K) and the prior's covariance ``S``), never below
+    :data:`MODEL_ERROR_FLOOR_SHARE`. The model error is what the view leaves to the prior (the
+    far side, the girth through it): a prior that knows the goat (her own, from a registration that
+    saw her far side) leaves less of it; the population's keeps all of it (1)."""
+    k = dm_betas.shape[1]
+    if prior.cov is None:
+        return np.ones(len(dm_betas))
+    spread = np.einsum("mi,ij,mj->m", dm_betas, prior.cov[:k, :k], dm_betas)
+    population = np.einsum("mi,mi->m", dm_betas, dm_betas)
+    share = np.sqrt(spread / np.maximum(population, tol.ZERO))
+    return np.clip(share, MODEL_ERROR_FLOOR_SHARE, 1.0)
 
 
 def measurement_std(

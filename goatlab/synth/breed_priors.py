@@ -7,9 +7,17 @@ is projected into the space by least squares, as the space itself was built (a P
 surfaces: its first components carry the herd's size, so a kid lies at negative first betas). A free
 scale in that projection is not used: the space's size components and a scale say nearly the same,
 and the projection would trade one for the other (in-family does came out with a first beta of sd
-2.5 instead of 1). The covariance is the does' sample covariance plus :data:`COV_FLOOR` on the diagonal: a
-direction the drawn does did not vary in still keeps some freedom, and the matrix stays positive
-definite with few does.
+2.5 instead of 1). The covariance is shared: the does' scatter about their own breed's mean, pooled over every breed
+given (the within-breed spread, estimated from all their does), shrunk toward the population's
+identity by :data:`PSEUDO_DOES` pseudo-does per component (the inverse-Wishart posterior mean with
+the population's N(0, I) as its prior); a breed's own sample covariance is not used. Measured on 6 new
+does of each of the 14 populations against priors from 8 does each, in the shipped 24-component
+space (mean negative log likelihood per doe, nats, lower is better): the population's N(0, I) 14.66;
+each breed's sample covariance plus 0.1 on the diagonal (the rule before), 82.7 (eight does cannot
+estimate 24 dimensions: most directions kept a variance of 0.1); the breed's mean with the pooled
+covariance 14.28, shrunk by 1 pseudo-doe per component 13.46, by 2 13.40. With only two breeds of 6
+does (10 degrees of freedom) the pooled scatter alone is singular, and 2 pseudo-does per component
+keep the prior at the population's figure (13.52 against 13.55).
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ from goatlab.synth.breeds import sample_breed_herd
 from goatlab.synth.herd import rest_mesh, template_correspondence
 from goatlab.synth.wide_herd import POPULATIONS
 
-COV_FLOOR = 0.1  # added to each variance (standard units: the population's is 1)
+PSEUDO_DOES = 2  # per component: the weight of the population's N(0, I) in the pooled covariance
 GOATS_PER_BREED = 16  # about 1.3 s a doe on one core (the morph and the contact resolution)
 
 
@@ -39,10 +47,15 @@ def breed_betas(model: ModelData, breed: str, goats: int, seed: int) -> np.ndarr
     return project_betas(model, np.stack([rest_mesh(goat, model, corr) for goat in herd]))
 
 
-def prior_from_betas(betas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(K,) mean and (K, K) covariance of does' betas (G, K), G >= 2: the sample covariance plus
-    :data:`COV_FLOOR` on the diagonal."""
-    return betas.mean(axis=0), np.cov(betas, rowvar=False) + COV_FLOOR * np.eye(betas.shape[1])
+def priors_from_betas(betas: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each breed's prior from its does' betas (name -> (G, K)): (K,) her breed's mean, and the (K, K)
+    scatter about the breeds' own means pooled over all of them, shrunk toward the identity by
+    :data:`PSEUDO_DOES` per component (so positive definite however few the does)."""
+    residuals = np.concatenate([b - b.mean(axis=0) for b in betas.values()])
+    k = residuals.shape[1]
+    n0 = PSEUDO_DOES * k
+    cov = (residuals.T @ residuals + n0 * np.eye(k)) / (len(residuals) - len(betas) + n0)
+    return {name: (b.mean(axis=0), cov) for name, b in betas.items()}
 
 
 def with_priors(model: ModelData, priors: dict[str, tuple[np.ndarray, np.ndarray]]) -> ModelData:
@@ -65,5 +78,5 @@ def with_breed_priors(
         raise GoatlabInputError(f"unknown breed {unknown[0]!r}; the body plans known are {', '.join(POPULATIONS)}")
     if goats < 2:
         raise GoatlabInputError(f"a breed's covariance needs 2 does at least, not {goats}")
-    return with_priors(model, {breed: prior_from_betas(breed_betas(model, breed, goats, seed + i))
-                               for i, breed in enumerate(breeds)})  # fmt: skip
+    return with_priors(model, priors_from_betas({breed: breed_betas(model, breed, goats, seed + i)
+                                                 for i, breed in enumerate(breeds)}))  # fmt: skip

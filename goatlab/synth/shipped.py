@@ -14,7 +14,7 @@ import numpy as np
 
 from goatlab.fit.shape_space import project_betas
 from goatlab.model.model_file import ModelData
-from goatlab.synth.breed_priors import GOATS_PER_BREED, prior_from_betas, with_breed_priors, with_priors
+from goatlab.synth.breed_priors import GOATS_PER_BREED, priors_from_betas, with_breed_priors, with_priors
 from goatlab.synth.wide_herd import HELD_OUT_POPULATIONS, POPULATIONS, population_herd
 from goatlab.synth.wide_space import WideSpace, herd_rest_meshes, learn_wide_space
 from goatlab.template.build import TemplateConfig, build_template
@@ -25,14 +25,13 @@ def wide_priors(space: WideSpace, seed: int, goats: int = GOATS_PER_BREED) -> Mo
     model = space.model
     betas = project_betas(model, space.rest)
     pops = np.array([g.population for g in space.goats])
-    priors = {}
+    by_name = {}
     for name in POPULATIONS:
         if name in HELD_OUT_POPULATIONS or not (pops == name).any():
-            rest = herd_rest_meshes(population_herd(name, goats, seed, model), model)
-            priors[name] = prior_from_betas(project_betas(model, rest))
+            by_name[name] = project_betas(model, herd_rest_meshes(population_herd(name, goats, seed, model), model))
         else:
-            priors[name] = prior_from_betas(betas[pops == name])
-    return with_priors(model, priors)
+            by_name[name] = betas[pops == name]
+    return with_priors(model, priors_from_betas(by_name))
 
 
 def shipped_model(config: TemplateConfig) -> ModelData:

@@ -113,12 +113,18 @@ def registration_loss(n: int, seed: int, rig: ModelData, held: dict[str, np.ndar
     print(f"\nregistration: {n} does in {time.perf_counter() - t0:.0f} s; their rest meshes against the truth "
           f"{err.mean():.2f} +- {err.std():.2f} mm mean vertex error (max {err.max():.2f}), rigidly aligned "
           f"{err_aligned.mean():.2f} mm")  # fmt: skip
+    # Each set in one frame without the truth's help: centred fore-aft and sideways, on the floor (a
+    # registration's rest pose sits millimetres off the generator's frame).
+    def standard(meshes: np.ndarray) -> np.ndarray:
+        out = meshes - np.concatenate([meshes[:, :, :2].mean(axis=1), meshes[:, :, 2:].min(axis=1)], axis=1)[:, None]
+        return out
+
+    held_std = {k: standard(v) for k, v in held.items()}
     spaces = {}
     for name, meshes in (("true rest meshes", truth), ("registrations", registered)):
-        model, learned = space_from_rest(rig, meshes, goats, n - 1, seed)
-        # aligned onto each space's mean: a registration's frame may sit millimetres off the truth's
-        spaces[name] = {k: reconstruction_error(v, model.v_template.astype(np.float64), model.shapedirs, align=True)
-                        for k, v in held.items()}  # fmt: skip
+        model, learned = space_from_rest(rig, standard(meshes), goats, n - 1, seed)
+        spaces[name] = {k: reconstruction_error(v, model.v_template.astype(np.float64), model.shapedirs, align=False)
+                        for k, v in held_std.items()}  # fmt: skip
     print(f"K | {' | '.join(f'{s} {h}' for h in held for s in ('truth', 'registered'))}   (mm, held-out mean vertex error)")
     for k in range(n - 1):
         cells = [f"{spaces[s][h][k]:.2f}" for h in held for s in ("true rest meshes", "registrations")]

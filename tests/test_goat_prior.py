@@ -27,6 +27,7 @@ from goatlab.herd import HerdDB, HerdRecord
 from goatlab.herd.goat_prior import (
     REGISTRATION_SHAPE_MM, SINGLE_VIEW_SHAPE_MM, choose_prior, component_var, goat_prior, growth_cov, months_between,
 )
+from goatlab.fit.uncertainty import MODEL_ERROR_FLOOR_SHARE, PRIOR_DECIDED, measurement_jacobian, prior_share
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel, ModelData
 from goatlab.model.pca import ShapePrior
@@ -233,3 +234,18 @@ def test_no_goat_prior_and_breed_with_a_goat_prior(two_visits, model_data: Model
     code = main(["fit-rgbd", str(DEMO_FRAME), "--out", str(root / "x"), "--herd", str(herd), "--goat", "G17",
                  "--breed", "nubian"])  # fmt: skip
     assert code == 2 and not (root / "x").exists()
+
+
+def test_the_model_error_of_the_far_side_shrinks_under_a_tight_prior(model_data: ModelData) -> None:
+    """The widths and girth, which one view leaves to the prior, keep the prior's share of their
+    model error (never below the floor); the seen lengths and heights keep all of it."""
+    dm = measurement_jacobian(model_data)[:, : model_data.num_betas]
+    assert np.array_equal(prior_share(ShapePrior(), dm), np.ones(6))
+    k = model_data.num_betas
+    tight = prior_share(ShapePrior("goat:G", np.zeros(k), 1e-4 * np.eye(k)), dm)
+    half = prior_share(ShapePrior("goat:G", np.zeros(k), 0.5 * np.eye(k)), dm)  # every direction sd 0.71
+    for i, key in enumerate(MEASUREMENT_KEYS):
+        if key in PRIOR_DECIDED:
+            assert tight[i] == MODEL_ERROR_FLOOR_SHARE and half[i] == pytest.approx(np.sqrt(0.5)), key
+        else:
+            assert tight[i] == half[i] == 1.0, key

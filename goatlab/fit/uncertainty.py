@@ -25,15 +25,21 @@ from goatlab.model.model_file import ModelData
 from goatlab.model.pca import ShapePrior
 
 # Per-measure error of single-frame fits that the posterior does not see (the unseen far side,
-# detail outside the shape space), added in quadrature: the RMS error of 18 cold single-frame fits
-# of 3 in-family does (standing, walking, head lowering; side and oblique at 1.5-2.5 m; herd seed 7,
-# which the benchmark's default seed does not draw). Re-measure after changing the fit.
-MODEL_ERROR_MM = {"body_length": 10.5, "body_height": 6.0, "hip_height": 10.5, "chest_width": 16.5,
-                  "hip_width": 17.5, "chest_girth": 28.5}  # fmt: skip
-TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)
-# What a prior that knows the goat still leaves of the model error (the fit's own error: detail
-# outside the space, pose, noise): measured with her own prior (benchmarks/bench_shape.py).
-MODEL_ERROR_FLOOR_SHARE = 0.5
+# detail outside the shape space), added in quadrature: the RMS error of 24 cold single-frame fits
+# (standing, side and oblique at 1.5-2.5 m) of 12 does of the shipped wide space's training
+# populations under its population prior (scripts/calibrate_model_error.py, seed 9001, which no
+# benchmark draws). Re-measure after changing the fit or the space.
+MODEL_ERROR_MM = {"body_length": 13.8, "body_height": 13.4, "hip_height": 9.7, "chest_width": 33.7,
+                  "hip_width": 23.0, "chest_girth": 79.2}  # fmt: skip
+TYPICAL_CHAMFER_MM = 3.7  # the observed chamfer of those fits (median; 90th percentile 5.4 mm)
+# The measures one view leaves to the shape prior: the far side's widths and, through them, the
+# girth. Their model error shrinks under a prior that knows the goat (prior_share); the lengths and
+# heights are seen, and their model error is the fit's own (it keeps all of it under every prior).
+PRIOR_DECIDED = ("chest_width", "hip_width", "chest_girth")
+# What a prior that knows the goat still leaves of those measures' model error: in family, fitted
+# under her own prior from her registration, their MAE was 0.35, 0.33 and 0.37 of the population
+# prior's (benchmarks/bench_shape.py, in-family row, 6 fits).
+MODEL_ERROR_FLOOR_SHARE = 0.4
 LOG_SCALE_SD = 0.05  # the posterior's prior on the log scale: size belongs to the shape space (scale_to_one)
 
 
@@ -104,19 +110,21 @@ def shape_uncertainty(
 
 
 def prior_share(prior: ShapePrior, dm_betas: np.ndarray) -> np.ndarray:
-    """(6,) how much of the model error each measure keeps under ``prior``: the prior's standard
-    deviation of the measure against the population's (``sqrt(d S d') / sqrt(d d')`` for the
-    measure's row ``d`` of ``dm_betas`` (6, K) and the prior's covariance ``S``), never below
-    :data:`MODEL_ERROR_FLOOR_SHARE`. The model error is what the view leaves to the prior (the
-    far side, the girth through it): a prior that knows the goat (her own, from a registration that
-    saw her far side) leaves less of it; the population's keeps all of it (1)."""
+    """(6,) how much of the model error each measure keeps under ``prior``: for the measures the view
+    leaves to the prior (:data:`PRIOR_DECIDED`), the prior's standard deviation of the measure
+    against the population's (``sqrt(d S d') / sqrt(d d')`` for the measure's row ``d`` of
+    ``dm_betas`` (6, K) and the prior's covariance ``S``), never below
+    :data:`MODEL_ERROR_FLOOR_SHARE`: a prior that knows the goat (her own, from a registration that
+    saw her far side) leaves less of it; the population's keeps all of it (1), as do the seen
+    lengths and heights under every prior."""
     k = dm_betas.shape[1]
+    decided = np.array([key in PRIOR_DECIDED for key in MEASUREMENT_KEYS])
     if prior.cov is None:
         return np.ones(len(dm_betas))
     spread = np.einsum("mi,ij,mj->m", dm_betas, prior.cov[:k, :k], dm_betas)
     population = np.einsum("mi,mi->m", dm_betas, dm_betas)
-    share = np.sqrt(spread / np.maximum(population, tol.ZERO))
-    return np.clip(share, MODEL_ERROR_FLOOR_SHARE, 1.0)
+    share = np.clip(np.sqrt(spread / np.maximum(population, tol.ZERO)), MODEL_ERROR_FLOOR_SHARE, 1.0)
+    return np.where(decided, share, 1.0)
 
 
 def measurement_std(

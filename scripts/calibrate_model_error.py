@@ -4,7 +4,8 @@ Cold single-frame fits (standing, side and oblique cameras at 1.5-2.5 m, the sen
 and defects, under the population's prior) of does of the shipped space's training populations
 (:func:`goatlab.synth.wide_herd.training_herd`, drawn with a calibration seed that no benchmark
 uses). Prints each measure's RMS error (mm), the fits' median observed chamfer (the
-``TYPICAL_CHAMFER_MM`` that the std grows past) and its 90th percentile: paste them into
+``TYPICAL_CHAMFER_MM`` that the std grows past) and its 90th percentile, over the fits that fit
+(observed chamfer within 1.5 times the median; the std of a worse one grows with its misfit): paste them into
 ``goatlab/fit/uncertainty.py`` after a change to the fit or the space.
 
     .venv/bin/python scripts/calibrate_model_error.py [--does 12] [--seed 9001]
@@ -24,6 +25,9 @@ from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
 from goatlab.synth.wide_herd import training_herd
 from goatlab.synth.single_view import single_view_cases
+
+
+MISFIT_CUT = 1.5
 
 
 def main() -> None:
@@ -48,9 +52,14 @@ def main() -> None:
         chamfers.append(fit.metrics["chamfer"])
         print(f"{case.goat_id} {case.view}: chamfer {chamfers[-1]:.1f} "
               + " ".join(f"{k} {e:+.1f}" for k, e in zip(MEASUREMENT_KEYS, errors[-1])), flush=True)  # fmt: skip
-    e = np.array(errors)
+    e, ch = np.array(errors), np.array(chamfers)
+    # The model error is what a fit that fits still misses: fits that fit worse than 1.5 times the
+    # median chamfer are left out (a fit's std grows with its own misfit past TYPICAL_CHAMFER_MM).
+    keep = ch <= MISFIT_CUT * np.median(ch)
+    e, chamfers = e[keep], ch[keep]
     rms = np.sqrt((e**2).mean(axis=0))
-    print(f"\n{len(e)} fits of {args.does} does (seed {args.seed})")
+    print(f"\n{len(e)} fits of {args.does} does (seed {args.seed}; {int((~keep).sum())} left out, chamfer over "
+          f"{MISFIT_CUT} x the median)")  # fmt: skip
     print("MODEL_ERROR_MM = {" + ", ".join(f'"{k}": {r:.1f}' for k, r in zip(MEASUREMENT_KEYS, rms)) + "}")
     print(f"TYPICAL_CHAMFER_MM = {np.median(chamfers):.1f}  (90th percentile {np.percentile(chamfers, 90):.1f} mm)")
 

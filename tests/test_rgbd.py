@@ -26,7 +26,8 @@ from goatlab.fit.result import RGBDFit
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.uncertainty import MODEL_ERROR_MM
 from goatlab.fit.sequence import aggregate_measurements, fit_frames
-from goatlab.fit.subset import SubsetGoat, spread_vertices
+from goatlab.fit.frame_terms import sole_vertices
+from goatlab.fit.subset import SubsetGoat, hoof_bottoms, spread_vertices
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS, Measurements
 from goatlab.model import GoatModel
@@ -62,6 +63,16 @@ def test_subset_model_matches_the_full_model(goat):
     torch.testing.assert_close(part.vertices[0], full.vertices[0, ids], atol=1e-5, rtol=0)
     torch.testing.assert_close(part.landmarks, full.landmarks, atol=1e-5, rtol=0)
     torch.testing.assert_close(part.joints, full.joints, atol=1e-5, rtol=0)
+
+
+def test_the_subset_holds_every_hoof_bottom(goat):
+    """Sole, toe and heel of each hoof are in the fitting subset, and the floor term's soles are them."""
+    sub = SubsetGoat(goat, spread_vertices(goat, 2000))
+    bottoms = hoof_bottoms(goat)
+    assert all(np.isin(b, sub.vertex_ids).all() and len(b) >= 10 for b in bottoms)
+    soles = sole_vertices(sub)
+    assert [len(s) for s in soles] == [len(b) for b in bottoms]
+    assert all(np.isin(np.asarray(sub.vertex_ids)[s], b).all() for s, b in zip(soles, bottoms))
 
 
 def test_subset_model_uses_the_pose_blend_shapes(goat):
@@ -110,9 +121,11 @@ def test_fit_of_a_synthetic_side_view(cases, fitter, tmp_path):
     for key in MEASUREMENT_KEYS:
         assert abs(getattr(fit.measurements, key) - getattr(case.gt_measurements, key)) < 40.0, key
     assert all(np.isfinite(v) and v > 0 for v in fit.std.values())
-    # The floor found in the depth agrees with the truth: hooves on it.
+    # The floor found in the depth agrees with the truth: hooves on it; and the fitted goat stands
+    # on it too, no hoof's toe or heel through it (every vertex of the full mesh, not the subset's).
     soles = fit.ground.height(case.gt_mesh.vertices).min()
     assert abs(soles) < 0.02
+    assert fit.ground.height(fit.posed_vertices).min() > -0.005
     out = fit.write(tmp_path / "fit", FitSource("frame"))
     assert read_fit_dir(out).measurements is not None
     assert (out / "measurements.json").is_file()

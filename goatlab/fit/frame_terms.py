@@ -34,14 +34,12 @@ from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import UNIT, FitParams
 from goatlab.fit.priors import CollisionModel, Priors, detail_terms
 from goatlab.fit.stages import Stage
-from goatlab.fit.subset import SubsetGoat, SubsetOutput
+from goatlab.fit.subset import HOOF_BOTTOM_M, HOOVES, SubsetGoat, SubsetOutput
 
 DEPTH_SAMPLES = 1500
 CONTOUR_SAMPLES = 400
 MIN_FACING_COS = 0.35  # visible vertices seen more obliquely than this are not matched to the depth
 BACKGROUND_M = 0.05  # an observation this far behind a vertex shows background through it
-HOOVES = ("fore_hoof_l", "fore_hoof_r", "hind_hoof_l", "hind_hoof_r")
-SOLE_M = 0.006  # vertices this close to a hoof's lowest point in the rest pose form its sole
 SUPPORT_M = 0.015  # a hoof's sole this close to the lowest sole's height bears weight (is drawn to the floor)
 GROUND_SIGMA = 0.03  # metres: the robust kernel's scale of a supporting sole's height
 
@@ -194,14 +192,16 @@ def subset_collisions(goat: SubsetGoat) -> CollisionModel:
 
 @functools.lru_cache(maxsize=4)
 def sole_vertices(goat: SubsetGoat) -> list[np.ndarray]:
-    """Per hoof joint of :data:`HOOVES`, the subset vertices of its sole (lowest in the rest pose)."""
+    """Per hoof joint of :data:`HOOVES`, the subset vertices of its bottom (sole, toe and heel: within
+    :data:`goatlab.fit.subset.HOOF_BOTTOM_M` of its lowest point in the rest pose), whose lowest
+    point in a pose is the hoof's: a turned hoof stands on its toe."""
     names = goat.model.joint_names
     dominant = goat.weights.argmax(dim=1).numpy()
     z = goat.v_template[:, 2].numpy()
     out = []
     for name in HOOVES:
         ids = np.flatnonzero(dominant == names.index(name))
-        out.append(ids[z[ids] <= z[ids].min() + SOLE_M])
+        out.append(ids[z[ids] <= z[ids].min() + HOOF_BOTTOM_M])
     return out
 
 

@@ -90,8 +90,15 @@ class SubsetGoat:
         return SubsetOutput(verts, normals, joints, landmarks, rest, rel)
 
 
+HOOVES = ("fore_hoof_l", "fore_hoof_r", "hind_hoof_l", "hind_hoof_r")
+HOOF_BOTTOM_M = 0.02  # a hoof's vertices this close to its lowest point in the rest pose: sole, toe, heel
+
+
 def spread_vertices(model: GoatModel, count: int, seed: int = 0) -> np.ndarray:
-    """About ``count`` vertex ids spread evenly over the surface (farthest-point-like, by voxel grid)."""
+    """About ``count`` vertex ids spread evenly over the surface (farthest-point-like, by voxel grid),
+    and every vertex of each hoof's bottom (:func:`hoof_bottoms`): a hoof turned in a fit puts its
+    toe or heel lowest, and the floor must see it (with the soles alone, fits stood their hind toes
+    14 mm into the floor and measured the withers 10-16 mm high)."""
     v = model.v_template.numpy().astype(float)
     area = float(np.prod(np.ptp(v, axis=0)[[0, 2]]))
     cell = np.sqrt(1.6 * area / count)
@@ -99,4 +106,16 @@ def spread_vertices(model: GoatModel, count: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(v))
     _, first = np.unique(keys[order], axis=0, return_index=True)
-    return np.sort(order[first])
+    return np.union1d(order[first], np.concatenate(hoof_bottoms(model)))
+
+
+def hoof_bottoms(model: GoatModel) -> list[np.ndarray]:
+    """Per hoof of :data:`HOOVES`, the ids of its vertices (dominant skinning joint) within
+    :data:`HOOF_BOTTOM_M` of its lowest point in the rest pose: the sole, the toe and the heel."""
+    dominant = model.lbs_weights.argmax(dim=1).numpy()
+    z = model.v_template[:, 2].numpy()
+    out = []
+    for name in HOOVES:
+        ids = np.flatnonzero(dominant == model.joint_names.index(name))
+        out.append(ids[z[ids] <= z[ids].min() + HOOF_BOTTOM_M])
+    return out

@@ -25,13 +25,14 @@ from goatlab.model.model_file import ModelData
 from goatlab.model.pca import ShapePrior
 
 # Per-measure error of single-frame fits that the posterior does not see (the unseen far side,
-# detail outside the shape space), added in quadrature: the RMS error of 24 cold single-frame fits
+# detail outside the shape space), added in quadrature: the RMS error of cold single-frame fits
 # (standing, side and oblique at 1.5-2.5 m) of 12 does of the shipped wide space's training
-# populations under its population prior (scripts/calibrate_model_error.py, seed 9001, which no
-# benchmark draws). Re-measure after changing the fit or the space.
-MODEL_ERROR_MM = {"body_length": 13.8, "body_height": 13.4, "hip_height": 9.7, "chest_width": 33.7,
-                  "hip_width": 23.0, "chest_girth": 79.2}  # fmt: skip
-TYPICAL_CHAMFER_MM = 3.7  # the observed chamfer of those fits (median; 90th percentile 5.4 mm)
+# populations under its population prior, the 21 of 24 that fitted (observed chamfer within 1.5
+# times the median; scripts/calibrate_model_error.py, seed 9001, which no benchmark draws).
+# Re-measure after changing the fit or the space.
+MODEL_ERROR_MM = {"body_length": 13.2, "body_height": 9.3, "hip_height": 9.8, "chest_width": 31.8,
+                  "hip_width": 23.4, "chest_girth": 71.7}  # fmt: skip
+TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)
 # The measures one view leaves to the shape prior: the far side's widths and, through them, the
 # girth. Their model error shrinks under a prior that knows the goat (prior_share); the lengths and
 # heights are seen, and their model error is the fit's own (it keeps all of it under every prior).

@@ -116,7 +116,8 @@ def test_a_registration_wins_and_single_view_fits_combine(model_data: ModelData,
     _record(herd, _fit_folder(tmp_path / "reg", model_data, _betas(model_data, 30)), "register", "2026-01-01")
     best = goat_prior(herd, "G17", model_data, "2026-04-01")
     assert best.prior.name == "goat:G17 (register 2026-01-01, 1 record)"  # a corridor scan beats single views
-    assert np.allclose(best.prior.mean, _betas(model_data, 30), atol=1e-9)
+    assert np.allclose(best.prior.mean, _betas(model_data, 30), atol=1e-5)  # her surface projected
+    assert best.prior.sees_far_side and not both.prior.sees_far_side  # only a corridor scan saw her far side
 
 
 def test_records_of_another_model_or_without_a_fit_are_skipped(model_data: ModelData, tmp_path) -> None:
@@ -237,13 +238,15 @@ def test_no_goat_prior_and_breed_with_a_goat_prior(two_visits, model_data: Model
 
 
 def test_the_model_error_of_the_far_side_shrinks_under_a_tight_prior(model_data: ModelData) -> None:
-    """The widths and girth, which one view leaves to the prior, keep the prior's share of their
-    model error (never below the floor); the seen lengths and heights keep all of it."""
+    """The widths and girth, which one view leaves to the prior, keep the share of their model error
+    of a prior that saw the far side (never below the floor); the seen lengths and heights keep all of it."""
     dm = measurement_jacobian(model_data)[:, : model_data.num_betas]
     assert np.array_equal(prior_share(ShapePrior(), dm), np.ones(6))
     k = model_data.num_betas
-    tight = prior_share(ShapePrior("goat:G", np.zeros(k), 1e-4 * np.eye(k)), dm)
-    half = prior_share(ShapePrior("goat:G", np.zeros(k), 0.5 * np.eye(k)), dm)  # every direction sd 0.71
+    tight = prior_share(ShapePrior("goat:G", np.zeros(k), 1e-4 * np.eye(k), sees_far_side=True), dm)
+    half = prior_share(ShapePrior("goat:G", np.zeros(k), 0.5 * np.eye(k), sees_far_side=True), dm)  # sd 0.71
+    # a prior from single views (or a breed's) saw no far side: it keeps all the model error
+    assert np.array_equal(prior_share(ShapePrior("goat:G", np.zeros(k), 1e-4 * np.eye(k)), dm), np.ones(6))
     for i, key in enumerate(MEASUREMENT_KEYS):
         if key in PRIOR_DECIDED:
             assert tight[i] == MODEL_ERROR_FLOOR_SHARE and half[i] == pytest.approx(np.sqrt(0.5)), key

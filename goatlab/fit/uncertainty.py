@@ -115,12 +115,15 @@ def prior_share(prior: ShapePrior, dm_betas: np.ndarray) -> np.ndarray:
     leaves to the prior (:data:`PRIOR_DECIDED`), the prior's standard deviation of the measure
     against the population's (``sqrt(d S d') / sqrt(d d')`` for the measure's row ``d`` of
     ``dm_betas`` (6, K) and the prior's covariance ``S``), never below
-    :data:`MODEL_ERROR_FLOOR_SHARE`: a prior that knows the goat (her own, from a registration that
-    saw her far side) leaves less of it; the population's keeps all of it (1), as do the seen
-    lengths and heights under every prior."""
+    :data:`MODEL_ERROR_FLOOR_SHARE`, when the prior saw her far side (``prior.sees_far_side``: her own,
+    from a registration); every other prior keeps all of it (1): the population's, a breed's (its
+    within-breed widths vary as the population's do), her own from earlier single views (they saw the
+    same flank), as do the seen lengths and heights under every prior. Measured before this rule
+    (benchmarks/bench_shape.py): a breed's and a single-view goat prior's std shrank by their share
+    while their widths' errors did not, and covered 50-67 % of them."""
     k = dm_betas.shape[1]
     decided = np.array([key in PRIOR_DECIDED for key in MEASUREMENT_KEYS])
-    if prior.cov is None:
+    if prior.cov is None or not prior.sees_far_side:
         return np.ones(len(dm_betas))
     spread = np.einsum("mi,ij,mj->m", dm_betas, prior.cov[:k, :k], dm_betas)
     population = np.einsum("mi,mi->m", dm_betas, dm_betas)

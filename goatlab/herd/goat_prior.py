@@ -274,7 +274,8 @@ def goat_prior(
     commands = "/".join(dict.fromkeys(s.record.command for s in shapes))
     n = len(shapes)
     name = f"goat:{goat_id} ({commands} {shapes[0].record.measured_at[:10]}, {n} record{'s' if n > 1 else ''})"
-    return GoatPrior(goat_id, ShapePrior(name, mean, cov), tuple(shapes), tuple(skipped))
+    from_registration = shapes[0].record.command in REGISTRATION_COMMANDS  # a registration is used alone
+    return GoatPrior(goat_id, ShapePrior(name, mean, cov, sees_far_side=from_registration), tuple(shapes), tuple(skipped))
 
 
 @dataclasses.dataclass(frozen=True)

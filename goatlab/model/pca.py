@@ -58,6 +58,9 @@ class ShapePrior:
     name: str = "population"  # "population", "breed:<name>", or "goat:<id> (...)" (goatlab.herd.goat_prior)
     mean: np.ndarray | None = None  # (K,)
     cov: np.ndarray | None = None  # (K, K), symmetric positive definite
+    # Whether the prior comes from views of the goat's far side (her registration from a corridor
+    # scan): only then does it know what one camera leaves to the prior (goatlab.fit.uncertainty.prior_share).
+    sees_far_side: bool = False
 
     @classmethod
     def of_model(cls, data: ModelData, breed: str | None = None, source: str = "model") -> ShapePrior:

@@ -196,10 +196,10 @@ class FrameFitter:
         ``before``: the fit before ``last``, whose change to ``last`` the step starts ahead by
         (:func:`goatlab.fit.start.warm_start`). ``follows`` False: the frame does not follow ``last``
         (a looped source's seam): the goat is looked for in the whole frame and re-placed from
-        ``last`` (a recovery, no tracking step), fitted cold only when that is lost. So is a goat
-        that left the window round ``last``, or that tracking and a recovery in that window lost
-        (it walked on while a slow fit ran, as live): a second recovery, from the whole frame,
-        before a cold fit.
+        ``last`` (a recovery: a tracking step from ``last`` moved to the goat's points, then, if that
+        is lost, a re-placement), fitted cold only when that is lost. So is a goat that left the
+        window round ``last``, or that tracking and a recovery in that window lost (it walked on while
+        a slow fit ran, as live): a second recovery, from the whole frame, before a cold fit.
 
         Raises:
             GoatlabInputError: the frame refused by :func:`goatlab.fit.observation.observe` (no goat
@@ -222,11 +222,14 @@ class FrameFitter:
                 if not lost(fit, anchor_mm):
                     return NextFit(fit, obs, start, seen)
         if last is not None:  # a seam, or the goat far from the last fit (a slow fit let it walk on):
-            # the goat of the whole frame, re-placed from the last fit
+            # the goat of the whole frame: first a tracking step from the last fit moved to where her
+            # points are now (tens of milliseconds), then a re-placement from it (tenths of a second)
             t0 = time.perf_counter()
             obs = observe(frame, keypoints)
             seen = time.perf_counter() - t0
-            fit = self.recover(obs, last)
+            fit = self.track_step(obs, last)
+            if lost(fit, anchor_mm):
+                fit = self.recover(obs, last)
             if not lost(fit, anchor_mm):
                 return NextFit(fit, obs, "recovered", seen)
             return NextFit(self.fit(obs), obs, "cold", seen)

@@ -72,13 +72,15 @@ NOISE2 = SensorParams(noise_mm=0.92, band_probabilities=(0.15, 0.3, 0.2, 0.35), 
 
 @dataclasses.dataclass
 class Sample:
-    """One fit's errors against the truth (mm) with its std, true chamfer and flag."""
+    """One fit's errors against the truth (mm; the measures the truth has) with its std, true chamfer,
+    flag and seconds (NaN: not timed)."""
 
     err: dict[str, float]
     truth: dict[str, float]
     std: dict[str, float]
     chamfer: float
     flag: str
+    seconds: float = float("nan")
 
 
 @dataclasses.dataclass

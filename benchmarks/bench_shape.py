@@ -64,23 +64,11 @@ from goatlab.synth.sequences import sequence
 from goatlab.synth.single_view import DISTANCES_M, render_case, single_view_camera
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_rgbd import NOISE2, SHORT, true_chamfer  # noqa: E402
+from bench_rgbd import NOISE2, SHORT, Sample, true_chamfer  # noqa: E402
 from common import machine_line  # noqa: E402
 
 PRIORS = ("population", "breed", "goat, registration", "goat, sequences")
 VIEWS = ("side", "oblique")
-
-
-@dataclasses.dataclass
-class Fit:
-    """One cold fit's errors against the truth (mm; only the measures the truth has), with its std."""
-
-    err: dict[str, float]
-    truth: dict[str, float]
-    std: dict[str, float]
-    chamfer: float
-    flag: str
-    seconds: float
 
 
 @dataclasses.dataclass
@@ -155,7 +143,7 @@ def prior_models(data: ModelData, test: TestGoat, fitter: FrameFitter, work: Pat
     return models
 
 
-def fit_case(model: GoatModel, frame, truth: dict[str, float], gt_mesh) -> Fit | None:
+def fit_case(model: GoatModel, frame, truth: dict[str, float], gt_mesh) -> Sample | None:
     """A cold fit of ``frame`` under ``model``'s prior, scored against the truth (None: refused)."""
     t = time.perf_counter()
     try:
@@ -164,12 +152,12 @@ def fit_case(model: GoatModel, frame, truth: dict[str, float], gt_mesh) -> Fit |
         print(f"    refused: {e}")
         return None
     values = fit.measurements.as_dict()
-    return Fit({k: values[k] - truth[k] for k in truth}, truth, dict(fit.std),
+    return Sample({k: values[k] - truth[k] for k in truth}, truth, dict(fit.std),
                true_chamfer(fit.posed_vertices, fit.faces, gt_mesh), fit.quality["flag"], time.perf_counter() - t)  # fmt: skip
 
 
 def synthetic_row(data: ModelData, goats: Sequence[TestGoat], sensor: SensorParams, seed: int,
-                  results: dict[str, list[Fit]]) -> None:  # fmt: skip
+                  results: dict[str, list[Sample]]) -> None:  # fmt: skip
     """Fit each goat's test frames under each prior, adding to ``results`` (prior -> fits)."""
     fitter = FrameFitter(GoatModel(data))
     for i, test in enumerate(goats):
@@ -189,7 +177,7 @@ def synthetic_row(data: ModelData, goats: Sequence[TestGoat], sensor: SensorPara
                           + " ".join(f"{SHORT[k]} {fit.err[k]:+6.1f}" for k in fit.err), flush=True)  # fmt: skip
 
 
-def pablo_row(data: ModelData, seed: int, results: dict[str, list[Fit]]) -> None:
+def pablo_row(data: ModelData, seed: int, results: dict[str, list[Sample]]) -> None:
     """The Pablo444 goat: an earlier visit of three walk frames from the side gives her own prior
     (she has no corridor registration: no one clicked her landmarks); then her idle frames from the
     side and obliquely, cold, under the population's prior and her own. Scored on what she has: the
@@ -214,7 +202,7 @@ def pablo_row(data: ModelData, seed: int, results: dict[str, list[Fit]]) -> None
                       + " ".join(f"{SHORT[k]} {fit.err[k]:+6.1f}" for k in fit.err), flush=True)  # fmt: skip
 
 
-def print_row(name: str, results: dict[str, list[Fit]]) -> None:
+def print_row(name: str, results: dict[str, list[Sample]]) -> None:
     """The row's table: per prior, per measure MAE (signed) mm, MAE % (signed %), within 2 sd."""
     keys = [k for k in MEASUREMENT_KEYS if any(k in f.err for fits in results.values() for f in fits)]
     print(f"\n{name}")
@@ -263,7 +251,7 @@ def main() -> None:
     print(f"model: {data.num_betas} shape components; breed priors: {', '.join(data.breeds) or 'none'}")
     for j, row in enumerate(args.rows):
         t = time.perf_counter()
-        results: dict[str, list[Fit]] = {p: [] for p in PRIORS}
+        results: dict[str, list[Sample]] = {p: [] for p in PRIORS}
         if row == "pablo":
             pablo_row(data, args.seed + 1000 * j, results)
         else:

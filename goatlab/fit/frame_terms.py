@@ -34,7 +34,7 @@ from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import UNIT, FitParams
 from goatlab.fit.priors import CollisionModel, Priors, detail_terms
 from goatlab.fit.stages import Stage
-from goatlab.fit.subset import HOOF_BOTTOM_M, HOOVES, SubsetGoat, SubsetOutput
+from goatlab.fit.subset import SubsetGoat, SubsetOutput, hoof_bottoms
 
 DEPTH_SAMPLES = 1500
 CONTOUR_SAMPLES = 400
@@ -192,17 +192,10 @@ def subset_collisions(goat: SubsetGoat) -> CollisionModel:
 
 @functools.lru_cache(maxsize=4)
 def sole_vertices(goat: SubsetGoat) -> list[np.ndarray]:
-    """Per hoof joint of :data:`HOOVES`, the subset vertices of its bottom (sole, toe and heel: within
-    :data:`goatlab.fit.subset.HOOF_BOTTOM_M` of its lowest point in the rest pose), whose lowest
-    point in a pose is the hoof's: a turned hoof stands on its toe."""
-    names = goat.model.joint_names
-    dominant = goat.weights.argmax(dim=1).numpy()
-    z = goat.v_template[:, 2].numpy()
-    out = []
-    for name in HOOVES:
-        ids = np.flatnonzero(dominant == names.index(name))
-        out.append(ids[z[ids] <= z[ids].min() + HOOF_BOTTOM_M])
-    return out
+    """Per hoof of :data:`~goatlab.fit.subset.HOOVES`, the subset's indices of its bottom
+    (:func:`goatlab.fit.subset.hoof_bottoms`: sole, toe and heel, which the fitting subset holds),
+    whose lowest point in a pose is the hoof's: a turned hoof stands on its toe."""
+    return [np.flatnonzero(np.isin(goat.vertex_ids, bottom)) for bottom in hoof_bottoms(goat.model)]
 
 
 def subset_forward(goat: SubsetGoat):

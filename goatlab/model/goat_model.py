@@ -98,8 +98,11 @@ class GoatModel(nn.Module):
         return cls(load_model(DEFAULT_MODEL_PATH if path is None else path), **kwargs)
 
     def with_shape_prior(self, prior: ShapePrior) -> GoatModel:
-        """The same model (its arrays, dtype and pose blend shapes) under another shape prior."""
-        return GoatModel(self.data, self.v_template.dtype, self.posedirs is not None, shape_prior=prior)
+        """The same model (its arrays, dtype and pose blend shapes, and its detail basis once built)
+        under another shape prior."""
+        model = GoatModel(self.data, self.v_template.dtype, self.posedirs is not None, shape_prior=prior)
+        model._detail = self._detail  # the template's, whatever the prior: not built twice
+        return model
 
     @property
     def detail_basis(self) -> DetailBasis:

@@ -14,6 +14,8 @@ observed surface (:mod:`goatlab.fit.frame_terms`), its tracking window is drawn 
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from typing import Protocol
 
 import cv2
@@ -128,3 +130,61 @@ def silhouette_iou(obs: DepthView, posed: np.ndarray, faces: np.ndarray) -> floa
     inter = (model & obs.mask & seen).sum()
     union = ((model | obs.mask) & seen).sum()
     return float(inter / max(union, 1))
+
+
+def _in_camera(world_to_camera: np.ndarray, x: np.ndarray, points: bool = True) -> np.ndarray:
+    """(n, 3) world points (directions, ``points`` False) in a camera's frame."""
+    return x @ world_to_camera[:3, :3].T + (world_to_camera[:3, 3] if points else 0.0)
+
+
+@dataclasses.dataclass
+class RigMetrics:
+    """:func:`rig_frame_metrics`: the fit's metrics over all views, and each view's own."""
+
+    metrics: dict[str, float]
+    views: dict[str, dict[str, float]]
+
+
+def rig_frame_metrics(
+    views: Sequence[tuple[str, DepthView, np.ndarray]], points: np.ndarray, posed: np.ndarray, faces: np.ndarray,
+) -> RigMetrics:  # fmt: skip
+    """:func:`frame_metrics` of a fit seen by several cameras (world frame, mm): every view's points
+    ``points`` (P, 3, world) to the fitted surface, the vertices visible in any view to the points,
+    their mean, the views' mean silhouette IoU; and each view's own metrics (a view whose chamfer is far above the others' is out of step with them: out of sync, or moved).
+
+    Args:
+        views: (name, view in its camera frame, (4, 4) world -> camera) per camera.
+        posed: (N, 3) the fitted vertices, world; faces (F, 3).
+    """
+    mesh = trimesh.Trimesh(posed, faces, process=False)
+    normals = np.asarray(mesh.vertex_normals)
+    per_view, seen = {}, np.zeros(len(posed), bool)
+    for name, view, w2c in views:
+        cam = _in_camera(w2c, posed)
+        seen |= visible_vertices(view, cam, _in_camera(w2c, normals, False))
+        per_view[name] = {k: (round(v, 2) if isinstance(v, float) else v)
+                          for k, v in frame_metrics(view, cam, faces).items()}  # fmt: skip
+    out = {"scan_to_mesh": float(1000 * M.near_surface_distances(points, posed, faces).mean()),
+                 "mesh_to_scan": M.mesh_to_scan(posed[seen], points) if seen.any() else float("inf")}  # fmt: skip
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    out["silhouette_iou"] = float(np.mean([m["silhouette_iou"] for m in per_view.values()]))
+    out["visible_vertices"] = int(seen.sum())
+    return RigMetrics(out, per_view)
+
+
+def rig_quick_metrics(
+    views: Sequence[tuple[str, DepthView, np.ndarray]], posed: np.ndarray, normals: np.ndarray, tree: cKDTree,
+) -> dict[str, float]:  # fmt: skip
+    """:func:`quick_frame_metrics` of a fit seen by several cameras (world frame): the points of every
+    view (``tree``: their KD-tree, world) against the vertices visible in any view."""
+    points = evenly(tree.data, QUICK_POINTS)
+    _, nearest = cKDTree(posed, balanced_tree=False, compact_nodes=False).query(points, workers=1)
+    s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
+    seen = np.zeros(len(posed), bool)
+    for _, view, w2c in views:
+        seen |= visible_vertices(view, _in_camera(w2c, posed), _in_camera(w2c, normals, False))
+    m2s = tree.query(evenly(posed[seen], QUICK_POINTS), workers=1)[0] if seen.any() else np.array([np.inf])
+    out = {"scan_to_mesh": float(s2m.mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}
+    out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
+    out["visible_vertices"] = int(seen.sum())
+    return out

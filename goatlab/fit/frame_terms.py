@@ -33,6 +33,7 @@ from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss
 from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import UNIT, FitParams
 from goatlab.fit.priors import CollisionModel, Priors, detail_terms
+from goatlab.fit.rig_observation import RigObservation
 from goatlab.fit.stages import Stage
 from goatlab.fit.subset import SubsetGoat, SubsetOutput, hoof_bottoms
 
@@ -54,16 +55,22 @@ class ContourPairs:
     outward: Tensor  # (C, 2) unit, the rim vertex's outward direction in the image
 
 
-class FrameTerms:
-    """The single-view terms for one observation (units as :mod:`goatlab.fit.stages`)."""
+class ViewTerms:
+    """What one camera's view adds to the energy: its depth pairs (kept in the fit's frame), silhouette,
+    outline and keypoints. The fit's frame is the camera's own for a single view (``rotation`` None)
+    and the rig's world for a capture of several cameras (``rotation``, ``translation``: world ->
+    camera, ``x_cam = R x + t``)."""
 
-    def __init__(self, goat: SubsetGoat, obs: Observation, seed: int = 0) -> None:
-        self.goat, self.obs = goat, obs
-        model = goat.model
-        dtype = model.v_template.dtype
-        self.dtype = dtype
-        self.rng = np.random.default_rng(seed)
+    def __init__(self, obs: Observation, landmark_names: list[str], dtype: torch.dtype, rng: np.random.Generator,
+                 rotation: np.ndarray | None = None, translation: np.ndarray | None = None) -> None:  # fmt: skip
+        self.obs, self.dtype, self.rng = obs, dtype, rng
+        self.rot = None if rotation is None else torch.as_tensor(rotation, dtype=dtype)
+        self.rotation = None if rotation is None else np.asarray(rotation, float)
+        self.t = None if translation is None else torch.as_tensor(translation, dtype=dtype)
+        self.translation = None if translation is None else np.asarray(translation, float)
         self.tree = cKDTree(obs.points)
+        # The observed points and normals in the fit's frame (the pairs' targets).
+        self.points, self.normals = self.to_fit_frame(obs.points), self.to_fit_frame(obs.normals, False)
         k = obs.intrinsics
         self.f = torch.tensor([k.fx, k.fy], dtype=dtype)
         self.c = torch.tensor([k.cx, k.cy], dtype=dtype)
@@ -71,14 +78,12 @@ class FrameTerms:
         self.size = torch.tensor([w - 1, h - 1], dtype=dtype)
         self.outside = torch.as_tensor(obs.outside, dtype=dtype)[None, None]
         self.depth = np.nan_to_num(obs.depth, nan=0.0)
-        self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
-        self.priors = Priors.build(model.joint_names, subset_collisions(goat), dtype, model.shape_prior)
-        self.soles = sole_vertices(goat)
+        self.kp_model: list[int] = []
         if obs.keypoints is not None:
             kp = obs.keypoints
             idx = {n: i for i, n in enumerate(kp.names)}
-            self.kp_model = [model.landmark_names.index(n) for n in kp.names if n in model.landmark_names]
-            rows = [idx[model.landmark_names[i]] for i in self.kp_model]
+            self.kp_model = [landmark_names.index(n) for n in kp.names if n in landmark_names]
+            rows = [idx[landmark_names[i]] for i in self.kp_model]
             self.kp_uv = torch.as_tensor(np.array([kp.uv[r] for r in rows]), dtype=dtype)
             self.kp_conf = torch.as_tensor(np.array([kp.confidence[r] for r in rows]), dtype=dtype)
         self.s2m: Pairs | None = None
@@ -86,15 +91,31 @@ class FrameTerms:
         self.contour_pairs: ContourPairs | None = None
         self.background: Tensor | None = None
 
+    def to_fit_frame(self, x: np.ndarray, points: bool = True) -> np.ndarray:
+        """(n, 3) camera-frame points (directions, ``points`` False) in the fit's frame."""
+        if self.rotation is None:
+            return x
+        return (x - self.translation) @ self.rotation if points else x @ self.rotation
+
+    def to_camera(self, v: Tensor) -> Tensor:
+        """(n, 3) fit-frame points -> camera frame."""
+        return v if self.rot is None else v @ self.rot.T + self.t
+
+    def to_camera_np(self, v: np.ndarray, points: bool = True) -> np.ndarray:
+        """:meth:`to_camera` on numpy points (directions, ``points`` False)."""
+        if self.rotation is None:
+            return v
+        return v @ self.rotation.T + self.translation if points else v @ self.rotation.T
+
     def project(self, v: Tensor) -> Tensor:
         """(n, 3) camera points -> (n, 2) pixels."""
         return v[:, :2] / v[:, 2:3].clamp_min(0.1) * self.f + self.c
 
-    def refresh(self, out: SubsetOutput, stage: Stage) -> None:
-        """Visibility, correspondences and contour pairs for the current pose."""
-        v = out.vertices[0].detach().numpy().astype(float)
-        n = out.normals[0].detach().numpy().astype(float)
-        uv = self.project(out.vertices[0].detach()).numpy()
+    def refresh(self, v_fit: np.ndarray, n_fit: np.ndarray, stage: Stage) -> None:
+        """Visibility, correspondences and contour pairs for the current pose (vertices and unit
+        normals (n, 3), fit frame)."""
+        v, n = self.to_camera_np(v_fit), self.to_camera_np(n_fit, False)
+        uv = self.project(torch.as_tensor(v, dtype=self.dtype)).numpy()
         h, w = self.depth.shape
         ui = np.clip(np.round(uv[:, 0]).astype(int), 0, w - 1)
         vi = np.clip(np.round(uv[:, 1]).astype(int), 0, h - 1)
@@ -114,11 +135,11 @@ class FrameTerms:
         frontal = np.flatnonzero(visible & ((n * view).sum(axis=1) < -MIN_FACING_COS))
         if len(vis) >= 10:
             qi, ti = nearest_pairs(v[frontal], n[frontal], self.tree, self.obs.normals, stage.max_distance)
-            self.m2s = Pairs.of(frontal[qi], self.obs.points[ti], self.obs.normals[ti], dtype)
+            self.m2s = Pairs.of(frontal[qi], self.points[ti], self.normals[ti], dtype)
             sample = self.rng.choice(len(self.obs.points), size=min(DEPTH_SAMPLES, len(self.obs.points)), replace=False)
             qi, ti = nearest_pairs(self.obs.points[sample], self.obs.normals[sample], cKDTree(v[vis]), n[vis],
                                    stage.max_distance)  # fmt: skip
-            self.s2m = Pairs.of(vis[ti], self.obs.points[sample[qi]], self.obs.normals[sample[qi]], dtype)
+            self.s2m = Pairs.of(vis[ti], self.points[sample[qi]], self.normals[sample[qi]], dtype)
         else:
             self.m2s = self.s2m = Pairs.of(np.zeros(0, int), np.zeros((0, 3)), np.zeros((0, 3)), dtype)
         # The mask's outline against the model's outline (visible vertices seen edge-on), one-sided:
@@ -139,17 +160,11 @@ class FrameTerms:
         else:
             self.contour_pairs = None
 
-    def __call__(self, out: SubsetOutput, params: FitParams, stage: Stage, refresh: bool) -> dict[str, Tensor]:
-        if refresh or self.s2m is None:
-            self.refresh(out, stage)
-        v = out.vertices[0]
+    def image_terms(self, v_fit: Tensor, landmarks_fit: Tensor, stage: Stage) -> dict[str, Tensor]:
+        """The silhouette, outline (``coverage``) and keypoint terms of this view (those the stage weighs)."""
         w = stage.weight
         terms: dict[str, Tensor] = {}
-        terms["depth"] = pair_loss(v, self.s2m, stage.sigma) / UNIT**2
-        terms["model_to_depth"] = pair_loss(v, self.m2s, stage.sigma) / UNIT**2
-        if w("depth_normal") and len(self.s2m.vertex):
-            nm = out.normals[0][torch.as_tensor(self.s2m.vertex)]
-            terms["depth_normal"] = (1 - (nm * self.s2m.normal).sum(dim=1)).mean()
+        v = self.to_camera(v_fit)
         uv = self.project(v)
         if w("silhouette"):
             grid = (uv / self.size * 2 - 1)[None, None]  # (1, 1, n, 2) in [-1, 1]
@@ -162,10 +177,75 @@ class FrameTerms:
             r_m = beyond_px * cp.depth / self.f.mean()
             terms["coverage"] = geman_mcclure(r_m**2, stage.sigma).mean() / UNIT**2
         if w("keypoints") and self.obs.keypoints is not None and len(self.kp_model):
-            lm = out.landmarks[0][self.kp_model]
+            lm = self.to_camera(landmarks_fit[self.kp_model])
             r_m = (self.project(lm) - self.kp_uv).norm(dim=1) * lm[:, 2] / self.f.mean()
             robust = (self.kp_conf * geman_mcclure(r_m**2, 2 * stage.sigma)).sum()
             terms["keypoints"] = robust / self.kp_conf.sum().clamp_min(tol.UNIT) / UNIT**2
+        return terms
+
+
+IMAGE_TERMS = ("silhouette", "coverage", "keypoints")  # a view's own (ViewTerms.image_terms), in the loss's order
+
+
+def concat_pairs(pairs: list[Pairs]) -> Pairs:
+    """One :class:`Pairs` of several views' (their mean then weighs every pair alike)."""
+    if len(pairs) == 1:
+        return pairs[0]
+    return Pairs(np.concatenate([p.vertex for p in pairs]), torch.cat([p.target for p in pairs]),
+                 torch.cat([p.normal for p in pairs]))  # fmt: skip
+
+
+class FrameTerms:
+    """The terms of one observation (units as :mod:`goatlab.fit.stages`): a single view's
+    (:class:`goatlab.fit.observation.Observation`, camera frame) or a rig capture's
+    (:class:`goatlab.fit.rig_observation.RigObservation`, world frame), one :class:`ViewTerms` per
+    camera. The depth pairs of every view are pooled (``s2m``, ``m2s``: each pair counts alike); the
+    silhouette, outline and keypoint terms are each view's mean; the floor and the priors count once."""
+
+    def __init__(self, goat: SubsetGoat, obs: Observation | RigObservation, seed: int = 0) -> None:
+        self.goat, self.obs = goat, obs
+        model = goat.model
+        dtype = model.v_template.dtype
+        self.dtype = dtype
+        self.rng = np.random.default_rng(seed)
+        names = list(model.landmark_names)
+        if isinstance(obs, RigObservation):
+            self.views = [ViewTerms(v.obs, names, dtype, self.rng, v.rotation, v.translation) for v in obs.views]
+            self.tree = cKDTree(obs.points)
+        else:
+            self.views = [ViewTerms(obs, names, dtype, self.rng)]
+            self.tree = self.views[0].tree
+        self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
+        self.priors = Priors.build(model.joint_names, subset_collisions(goat), dtype, model.shape_prior)
+        self.soles = sole_vertices(goat)
+        self.s2m: Pairs | None = None
+        self.m2s: Pairs | None = None
+
+    def refresh(self, out: SubsetOutput, stage: Stage) -> None:
+        """Visibility, correspondences and contour pairs of every view for the current pose."""
+        v = out.vertices[0].detach().numpy().astype(float)
+        n = out.normals[0].detach().numpy().astype(float)
+        for view in self.views:
+            view.refresh(v, n, stage)
+        self.s2m = concat_pairs([view.s2m for view in self.views])
+        self.m2s = concat_pairs([view.m2s for view in self.views])
+
+    def __call__(self, out: SubsetOutput, params: FitParams, stage: Stage, refresh: bool) -> dict[str, Tensor]:
+        if refresh or self.s2m is None:
+            self.refresh(out, stage)
+        v = out.vertices[0]
+        w = stage.weight
+        terms: dict[str, Tensor] = {}
+        terms["depth"] = pair_loss(v, self.s2m, stage.sigma) / UNIT**2
+        terms["model_to_depth"] = pair_loss(v, self.m2s, stage.sigma) / UNIT**2
+        if w("depth_normal") and len(self.s2m.vertex):
+            nm = out.normals[0][torch.as_tensor(self.s2m.vertex)]
+            terms["depth_normal"] = (1 - (nm * self.s2m.normal).sum(dim=1)).mean()
+        per_view = [view.image_terms(v, out.landmarks[0], stage) for view in self.views]
+        for key in IMAGE_TERMS:
+            values = [t[key] for t in per_view if key in t]
+            if values:
+                terms[key] = values[0] if len(values) == 1 else torch.stack(values).mean()
         if w("ground"):
             h = v @ self.n_up + float(self.obs.ground.offset)
             soles = torch.stack([h[ids].min() for ids in self.soles])  # each hoof's lowest point

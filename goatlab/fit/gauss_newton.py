@@ -36,7 +36,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from goatlab import tolerances as tol
-from goatlab.fit.frame_terms import GROUND_SIGMA, SUPPORT_M, FrameTerms
+from goatlab.fit.frame_terms import GROUND_SIGMA, SUPPORT_M, FrameTerms, ViewTerms
 from goatlab.fit.losses import TANGENTIAL, Pairs
 from goatlab.fit.optimise import UNIT, Callback, FitParams, StageLog
 from goatlab.fit.stages import GAUSS_NEWTON_PARAMETERS, Stage
@@ -161,8 +161,8 @@ def ground_curvature(vertices: np.ndarray, terms: FrameTerms, weight: float) -> 
     return ids, c[:, None, None] * nn
 
 
-def projection_jacobian(x: np.ndarray, terms: FrameTerms) -> tuple[np.ndarray, np.ndarray]:
-    """(m, 2) pixels of camera points ``x`` (m, 3) as :meth:`FrameTerms.project` gives them, and
+def projection_jacobian(x: np.ndarray, terms: ViewTerms) -> tuple[np.ndarray, np.ndarray]:
+    """(m, 2) pixels of camera points ``x`` (m, 3) as :meth:`ViewTerms.project` gives them, and
     their (m, 2, 3) Jacobian d pixel / d point."""
     f = terms.f.double().numpy()
     z = np.maximum(x[:, 2], 0.1)
@@ -173,10 +173,20 @@ def projection_jacobian(x: np.ndarray, terms: FrameTerms) -> tuple[np.ndarray, n
     return uv, duv
 
 
-def coverage_curvature(vertices: np.ndarray, terms: FrameTerms, sigma: float, weight: float
+def in_fit_frame(view: ViewTerms, ids: np.ndarray, h_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex ids and their (m, 3, 3) curvature in the fit's frame, from the view's camera frame
+    (``R^T H R``; as it is for a single view)."""
+    if view.rotation is None:
+        return ids, h_cam
+    r = view.rotation
+    return ids, np.einsum("ba,mbc,cd->mad", r, h_cam, r)
+
+
+def coverage_curvature(vertices: np.ndarray, terms: ViewTerms, sigma: float, weight: float
                        ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """Vertex ids and (m, 3, 3) curvature of the outline term (``coverage``): the rim vertices that
-    an outline pixel lies beyond, pulled outward in the image."""
+    """Vertex ids and (m, 3, 3) curvature (camera frame) of one view's outline term (``coverage``):
+    the rim vertices that an outline pixel lies beyond, pulled outward in the image; ``vertices``
+    (n, 3) in the view's camera frame."""
     cp = terms.contour_pairs
     if cp is None:
         return np.zeros(0, int), np.zeros((0, 3, 3))
@@ -192,10 +202,10 @@ def coverage_curvature(vertices: np.ndarray, terms: FrameTerms, sigma: float, we
     return cp.vertex[keep], c[keep, None, None] * dr[keep, :, None] * dr[keep, None, :]
 
 
-def silhouette_curvature(vertices: np.ndarray, terms: FrameTerms, weight: float) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex ids and (m, 3, 3) curvature of the silhouette term: the vertices over background,
-    drawn toward where the goat may be along the distance image's gradient (bilinear, as the term's
-    ``grid_sample``)."""
+def silhouette_curvature(vertices: np.ndarray, terms: ViewTerms, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex ids and (m, 3, 3) curvature (camera frame) of one view's silhouette term: the vertices
+    over background, drawn toward where the goat may be along the distance image's gradient
+    (bilinear, as the term's ``grid_sample``); ``vertices`` (n, 3) in the view's camera frame."""
     bg = terms.background.double().numpy() if terms.background is not None else np.zeros(len(vertices))
     ids = np.flatnonzero(bg > 0)
     if not len(ids):
@@ -297,10 +307,13 @@ def curvature(
             parts.append(pair_curvature(vertices, pairs, stage.sigma, stage.weight(term)))
     if stage.weight("ground"):
         parts.append(ground_curvature(vertices, terms, stage.weight("ground")))
-    if stage.weight("coverage"):
-        parts.append(coverage_curvature(vertices, terms, stage.sigma, stage.weight("coverage")))
-    if stage.weight("silhouette"):
-        parts.append(silhouette_curvature(vertices, terms, stage.weight("silhouette")))
+    share = 1.0 / len(terms.views)  # the image terms are the views' mean
+    for view in terms.views:
+        cam = view.to_camera_np(vertices)
+        if stage.weight("coverage"):
+            parts.append(in_fit_frame(view, *coverage_curvature(cam, view, stage.sigma, share * stage.weight("coverage"))))
+        if stage.weight("silhouette"):
+            parts.append(in_fit_frame(view, *silhouette_curvature(cam, view, share * stage.weight("silhouette"))))
     for ids, h in parts:
         np.add.at(per_vertex, ids, h)
     used = np.flatnonzero(per_vertex.any(axis=(1, 2)))

@@ -41,6 +41,11 @@ class Observation:
     contour: np.ndarray = dataclasses.field(init=False)  # (C, 2) (u, v) pixels of the mask's outline
     contour_depth: np.ndarray = dataclasses.field(init=False)  # (C,) metres
 
+    @property
+    def eye(self) -> np.ndarray:
+        """(3,) the camera's centre in the frame the fit lives in (its own: the origin)."""
+        return np.zeros(3)
+
     def __post_init__(self) -> None:
         m = self.mask.astype(np.uint8)
         self.outside = cv2.distanceTransform(1 - maybe_goat(self.mask, self.depth), cv2.DIST_L2, 5).astype(np.float32)

@@ -95,3 +95,23 @@ def placement_warnings(pose: CameraPose) -> list[str]:
     line = (f"{where}: the placement benchmark gives {figures} from here, against a camera side-on at 2 m, "
             f"0.9 m high (in brackets)")  # fmt: skip
     return [line]
+
+
+# A rig's cameras that the fit could not use, or a view out of step with the others, make its widths
+# and girth those of fewer cameras: said in fit.json's warnings.
+OUT_OF_STEP_FACTOR, OUT_OF_STEP_MM = 2.0, 5.0  # a view this far past the best view's chamfer is out of step
+
+
+def rig_warnings(rig: dict) -> list[str]:
+    """Lines about a rig fit (``RGBDFit.rig``): each camera the fit did without, and why; each view
+    whose own chamfer is over :data:`OUT_OF_STEP_FACTOR` times (and :data:`OUT_OF_STEP_MM` more than)
+    the best view's (out of sync with the others, or moved since calibration)."""
+    lines = [f"camera {name!r} not used: {why}" for name, why in rig.get("missing", {}).items()]
+    views = rig.get("views") or {}
+    if len(views) >= 2:
+        best = min(m["chamfer"] for m in views.values())
+        for name, m in views.items():
+            if m["chamfer"] > max(OUT_OF_STEP_FACTOR * best, best + OUT_OF_STEP_MM):
+                lines.append(f"camera {name!r} is {m['chamfer']:.0f} mm off the fit where the best view is "
+                             f"{best:.0f} mm: out of sync with the others, or moved since calibration")  # fmt: skip
+    return lines

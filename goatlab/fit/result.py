@@ -14,7 +14,7 @@ import numpy as np
 from goatlab.capture.ground import GroundPlane
 from goatlab.fit.fit_dir import FitResult, FitSource, write_fit_dir
 from goatlab.fit.optimise import FitParams, StageLog
-from goatlab.fit.placement import camera_pose, placement_warnings
+from goatlab.fit.placement import camera_pose, placement_warnings, rig_warnings
 from goatlab.io.atomic import atomic_write_text
 from goatlab.measure.measurements import Measurements
 
@@ -67,21 +67,31 @@ class ModelFit:
 
 @dataclasses.dataclass(kw_only=True)
 class RGBDFit(ModelFit):
-    """A single-view fit (metres; ``posed_vertices`` in the camera frame; quality graded by
+    """A fit of one RGBD frame, or of one capture of a calibrated rig's cameras (metres;
+    ``posed_vertices`` in the camera frame, or the rig's world; quality graded by
     :data:`goatlab.fit.quality.FRAME_BANDS`; ``std`` the per-measure posterior standard deviation, mm,
-    NaN for quick fits). ``fit.json``'s quality carries the ground plane."""
+    NaN for quick fits). ``fit.json``'s quality carries the ground plane, and for a rig the cameras used."""
 
     ground: GroundPlane
-    centroid: np.ndarray  # (3,) mean of the frame's goat points, camera frame: a warm start from this
+    centroid: np.ndarray  # (3,) mean of the frame's goat points, the fit's frame: a warm start from this
     # fit shifts by how far the next frame's goat moved from here
     heading: dict | None = None  # how a cold fit chose its heading (rgbd.Placed.summary); None: tracked
+    # A rig's fit: {"cameras": the views used, "missing": camera -> why not, "views": camera -> its own
+    # metrics (full metrics only)}; None: one camera.
+    rig: dict | None = None
 
     def extra_quality(self) -> dict:
-        """The floor; the camera's pose recovered from it, and the placement benchmark's warnings
-        about measuring from there (:mod:`goatlab.fit.placement`)."""
+        """The floor; one camera's pose recovered from it, and the placement benchmark's warnings
+        about measuring from there (:mod:`goatlab.fit.placement`); a rig's cameras, what each saw,
+        and the benchmark's warnings for that set-up."""
+        ground = {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)}
+        if self.rig is not None:
+            out = {"ground": ground, "rig": self.rig, "warnings": rig_warnings(self.rig)}
+            if self.heading is not None:
+                out["heading"] = self.heading
+            return out
         pose = camera_pose(self.ground, self.posed_vertices, self.params.orient[0].detach().double().numpy())
-        out = {"ground": {"normal": self.ground.normal.tolist(), "offset": float(self.ground.offset)},
-               "camera": {**dataclasses.asdict(pose), "placement": pose.placement()},
+        out = {"ground": ground, "camera": {**dataclasses.asdict(pose), "placement": pose.placement()},
                "warnings": placement_warnings(pose)}  # fmt: skip
         if self.heading is not None:
             out["heading"] = self.heading

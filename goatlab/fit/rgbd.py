@@ -20,15 +20,15 @@ import torch
 
 from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.segment import SourceFault
-from goatlab.eval.frame_metrics import frame_metrics, quick_frame_metrics
+from goatlab.eval.frame_metrics import frame_metrics, quick_frame_metrics, rig_frame_metrics, rig_quick_metrics
 from goatlab.fit import uncertainty
 from goatlab.fit.frame_terms import FrameTerms, subset_forward
 from goatlab.fit.gauss_newton import run_gauss_newton
 from goatlab.fit.losses import vertex_normals
-from goatlab.fit.observation import Observation, observe, observe_tracked
 from goatlab.fit.optimise import Callback, FitParams, StageLog, run_stage
 from goatlab.fit.quality import FRAME_BANDS, grade
 from goatlab.fit.result import RGBDFit
+from goatlab.fit.rig_observation import AnyObservation, RigFrame, RigObservation, observe_frame, observe_near
 from goatlab.fit.stages import HEADINGS_DEG, RECOVER_STAGE, RGBD_STAGES, TRACK_STAGE, Stage
 from goatlab.fit.start import HeadingGuess, guess_heading, initial_params, turned, warm_start
 from goatlab.fit.subset import SubsetGoat, spread_vertices
@@ -127,7 +127,7 @@ class NextFit:
     finding the goat in the frame (segmentation; the fit's own ``timings_s`` hold the rest)."""
 
     fit: RGBDFit
-    observation: Observation
+    observation: AnyObservation
     start: str
     observe_s: float
 
@@ -157,7 +157,7 @@ class FrameFitter:
             _ = self.goat.detail_dirs, self.track_goat.detail_dirs
         self._dm: np.ndarray | None = None  # the measurement Jacobian (a cache: the same for every frame)
 
-    def fit(self, obs: Observation, callback: Callback | None = None, quick: bool = False) -> RGBDFit:
+    def fit(self, obs: AnyObservation, callback: Callback | None = None, quick: bool = False) -> RGBDFit:
         """Cold fit: placed from the heading :meth:`place` picks, then the pose and shape stages (a
         sequence's later frames go through :meth:`next_fit`).
 
@@ -183,7 +183,7 @@ class FrameFitter:
         return fit
 
     def next_fit(
-        self, frame: RGBDFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None = None,
+        self, frame: RGBDFrame | RigFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None = None,
         before: RGBDFit | None = None, follows: bool = True,
     ) -> NextFit:  # fmt: skip
         """A sequence's next frame: tracked from ``last`` (the goat found near it,
@@ -209,7 +209,7 @@ class FrameFitter:
         obs = None
         if last is not None and follows:
             try:
-                obs = observe_tracked(frame, last, keypoints)
+                obs = observe_near(frame, last, keypoints)
             except SourceFault:
                 raise
             except GoatlabInputError:  # the goat left the window: look for it in the whole frame
@@ -225,7 +225,7 @@ class FrameFitter:
             # the goat of the whole frame: first a tracking step from the last fit moved to where her
             # points are now (tens of milliseconds), then a re-placement from it (tenths of a second)
             t0 = time.perf_counter()
-            obs = observe(frame, keypoints)
+            obs = observe_frame(frame, keypoints)
             seen = time.perf_counter() - t0
             fit = self.track_step(obs, last)
             if lost(fit, anchor_mm):
@@ -234,11 +234,11 @@ class FrameFitter:
                 return NextFit(fit, obs, "recovered", seen)
             return NextFit(self.fit(obs), obs, "cold", seen)
         t0 = time.perf_counter()
-        obs = observe(frame, keypoints)
+        obs = observe_frame(frame, keypoints)
         return NextFit(self.fit(obs), obs, "cold", time.perf_counter() - t0)
 
     def track_step(
-        self, obs: Observation, last: RGBDFit | FitParams, callback: Callback | None = None,
+        self, obs: AnyObservation, last: RGBDFit | FitParams, callback: Callback | None = None,
         before: RGBDFit | None = None,
     ) -> RGBDFit:  # fmt: skip
         """One tracking step: the tracking stage (:data:`goatlab.fit.stages.TRACK_STAGE`) on the
@@ -252,7 +252,7 @@ class FrameFitter:
         return self._keep_shape(last, (self.track,), lambda kept: self.result(
             obs, params, terms, [log], {self.track.name: log.seconds}, True, t0, measurements=kept))  # fmt: skip
 
-    def recover(self, obs: Observation, good: RGBDFit, callback: Callback | None = None) -> RGBDFit:
+    def recover(self, obs: AnyObservation, good: RGBDFit, callback: Callback | None = None) -> RGBDFit:
         """Re-place a goat that tracking lost, from its last good fit ``good``: that pose moved to this
         frame's points goes through :data:`goatlab.fit.stages.RECOVER_STAGE` (position and heading
         alone: the shape and pose are known); when its loss is over :data:`RECOVER_LOSS_SUSPECT`, the
@@ -291,7 +291,7 @@ class FrameFitter:
         fit.std, fit.shape_cov = dict(last.std), last.shape_cov
         return fit
 
-    def place(self, obs: Observation, terms: FrameTerms, callback: Callback | None = None) -> Placed:
+    def place(self, obs: AnyObservation, terms: FrameTerms, callback: Callback | None = None) -> Placed:
         """The first (placing) stage of a cold fit, from one heading or more
         (:data:`goatlab.fit.stages.HEADINGS_DEG`).
 
@@ -326,7 +326,7 @@ class FrameFitter:
         return Placed(tries, method, why, guess)
 
     def result(
-        self, obs: Observation, params: FitParams, terms: FrameTerms, logs: list[StageLog], timings: dict[str, float],
+        self, obs: AnyObservation, params: FitParams, terms: FrameTerms, logs: list[StageLog], timings: dict[str, float],
         quick: bool, t0: float, frames: Sequence[tuple[FitParams, FrameTerms]] | None = None,
         measurements: Measurements | None = None,
     ) -> RGBDFit:  # fmt: skip
@@ -351,7 +351,17 @@ class FrameFitter:
         if measurements is None:
             measurements = measure_model_mesh(self.model.data, rest_v)
         timings["measure"] = time.perf_counter() - t1
-        if quick:
+        rig = None
+        if isinstance(obs, RigObservation):
+            views = [(v.name, v.obs, v.camera.world_to_camera) for v in obs.views]
+            rig = {"cameras": obs.names, "missing": obs.missing}
+            if quick:
+                normals = vertex_normals(out.vertices[0], self.model.faces).double().numpy()
+                metrics = rig_quick_metrics(views, posed, normals, terms.tree)
+            else:
+                both = rig_frame_metrics(views, obs.points, posed, self.model.data.f)
+                metrics, rig["views"] = both.metrics, both.views
+        elif quick:
             normals = vertex_normals(out.vertices[0], self.model.faces).double().numpy()
             metrics = quick_frame_metrics(obs, posed, normals, terms.tree)
         else:
@@ -365,7 +375,7 @@ class FrameFitter:
                        stages=logs, metrics=metrics, quality=grade(metrics, FRAME_BANDS), timings_s=timings,
                        measurements=measurements, std=unsure.std, ground=obs.ground, centroid=obs.points.mean(axis=0),
                        shape_prior=self.model.shape_prior.name, shape_space=self.model.data.shape_space_id(),
-                       shape_cov=unsure.shape_cov)  # fmt: skip
+                       shape_cov=unsure.shape_cov, rig=rig)  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:
         """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat

@@ -1,6 +1,6 @@
 """Where a single-view fit starts: the goat's heading guessed from its outline and the mean goat
 placed there for a cold fit; a last fit moved on to the next frame, or turned, for a tracking step
-(camera frame, metres; directions (3,) float unit).
+(the fit's frame, metres: a single view's camera frame, a rig's world; directions (3,) float unit).
 """
 
 from __future__ import annotations
@@ -13,15 +13,15 @@ from scipy.spatial.transform import Rotation
 from torch import Tensor
 
 from goatlab import tolerances as tol
-from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.result import RGBDFit
+from goatlab.fit.rig_observation import AnyObservation
 from goatlab.fit.rigid import Similarity
 from goatlab.fit.subset import SubsetGoat
 from goatlab.model.goat_model import GoatModel
 
 
-def main_axis(obs: Observation) -> np.ndarray:
+def main_axis(obs: AnyObservation) -> np.ndarray:
     """(3,) unit, horizontal (in the ground plane), camera frame: the main axis of the goat's points
     seen from above (their first principal direction), of arbitrary sign."""
     up = obs.ground.normal
@@ -66,7 +66,7 @@ class HeadingGuess:
         return self.margin_m >= OVERHANG_MARGIN_M
 
 
-def guess_heading(obs: Observation) -> HeadingGuess:
+def guess_heading(obs: AnyObservation) -> HeadingGuess:
     """The goat's facing along its main axis, from how far the body overhangs the legs at each end
     (:class:`HeadingGuess`). A view with too few leg points (legs hidden) gives a zero margin: not
     confident."""
@@ -83,7 +83,7 @@ def guess_heading(obs: Observation) -> HeadingGuess:
 
 
 def initial_params(
-    model: GoatModel, obs: Observation, heading_deg: float, axis: np.ndarray | None = None, detail: bool = False,
+    model: GoatModel, obs: AnyObservation, heading_deg: float, axis: np.ndarray | None = None, detail: bool = False,
 ) -> FitParams:  # fmt: skip
     """The mean goat standing on the ground plane, its head turned ``heading_deg`` from ``axis``
     ((3,) unit, horizontal; default the points' main axis, :func:`main_axis`), its body centre half a
@@ -98,7 +98,8 @@ def initial_params(
     y = np.cross(up, x)
     rot = np.stack([x, y, up], axis=1)  # model -> camera
     v = model.data.v_template.astype(float)
-    toward = flat.mean(axis=0) - (flat.mean(axis=0) @ up) * up  # horizontal, camera -> goat
+    toward = flat.mean(axis=0) - obs.eye
+    toward -= (toward @ up) * up  # horizontal, camera -> goat
     target = flat.mean(axis=0) + 0.11 * toward / max(np.linalg.norm(toward), tol.DEGENERATE)
     anchor = np.array([0.5 * (v[:, 0].min() + v[:, 0].max()), 0.0, v[:, 2].min()])
     return FitParams.from_similarity(model, Similarity(rot, target - rot @ anchor, 1.0), detail)
@@ -107,7 +108,7 @@ def initial_params(
 MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a tracking step is started ahead by
 
 
-def warm_start(init: RGBDFit | FitParams, obs: Observation, before: RGBDFit | None = None) -> FitParams:
+def warm_start(init: RGBDFit | FitParams, obs: AnyObservation, before: RGBDFit | None = None) -> FitParams:
     """A copy of the parameters to start a tracking step from: a last fit's, translated by how far the
     goat's points moved since its frame, and, given the fit ``before`` it, its joints turned on by
     :data:`MOTION_CARRY` of the change between the two (a walking goat's legs swing on); given

@@ -66,9 +66,9 @@ PLACEMENTS: dict[str, Placement] = {
 }
 
 
-def placement_camera(name: str, rng: np.random.Generator) -> Camera:
-    """A camera of placement ``name`` (a key of :data:`PLACEMENTS`) on a random side of the corridor,
-    looking at the goat's centre."""
+def placement_camera(name: str, rng: np.random.Generator, side: float | None = None) -> Camera:
+    """A camera of placement ``name`` (a key of :data:`PLACEMENTS`) on a random side of the corridor
+    (``side``: +1 or -1, that side), looking at the goat's centre."""
     if name not in PLACEMENTS:
         raise ValueError(f"unknown placement {name!r}; known: {', '.join(PLACEMENTS)}")
     p = PLACEMENTS[name]
@@ -78,7 +78,8 @@ def placement_camera(name: str, rng: np.random.Generator) -> Camera:
         flat = rng.uniform(*p.distance_m)
     else:
         flat = (height - target[2]) / np.tan(np.radians(rng.uniform(*p.down_deg)))
-    return _camera_at(name, target, flat, height, np.radians(rng.uniform(*p.azimuth_deg)), rng.choice([-1.0, 1.0]))
+    side = float(rng.choice([-1.0, 1.0])) if side is None else side
+    return _camera_at(name, target, flat, height, np.radians(rng.uniform(*p.azimuth_deg)), side)
 
 
 def _camera_at(name: str, target: np.ndarray, flat: float, height: float, azimuth: float, side: float) -> Camera:

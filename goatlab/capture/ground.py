@@ -57,6 +57,13 @@ class GroundPlane:
     inlier_fraction: float
     rms_m: float
 
+    @classmethod
+    def from_camera_pose(cls, camera_to_world: np.ndarray) -> GroundPlane:
+        """A calibrated rig's floor (world z = 0, +Z up) in the frame of a camera whose pose is
+        ``camera_to_world`` (4, 4) float, metres: ``height(x_cam)`` is the point's world z."""
+        pose = np.asarray(camera_to_world, float)
+        return cls(pose[2, :3].copy(), float(pose[2, 3]), 1.0, 0.0)
+
     def height(self, points: np.ndarray) -> np.ndarray:
         """Signed heights above the floor.
 

@@ -76,8 +76,9 @@ class RGBDFit(ModelFit):
     centroid: np.ndarray  # (3,) mean of the frame's goat points, the fit's frame: a warm start from this
     # fit shifts by how far the next frame's goat moved from here
     heading: dict | None = None  # how a cold fit chose its heading (rgbd.Placed.summary); None: tracked
-    # A rig's fit: {"cameras": the views used, "missing": camera -> why not, "views": camera -> its own
-    # metrics (full metrics only)}; None: one camera.
+    # A rig's fit: {"cameras": the views used, "missing": camera -> why not, "setup": the set-up of
+    # placement.RIG_SETUPS its cameras make (None: none), "poses": camera -> its pose about the fitted goat
+    # (placement.RigCameraPose.summary), "views": camera -> its own metrics (full metrics only)}; None: one camera.
     rig: dict | None = None
 
     def extra_quality(self) -> dict:

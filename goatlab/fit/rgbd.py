@@ -26,10 +26,11 @@ from goatlab.fit.frame_terms import FrameTerms, subset_forward
 from goatlab.fit.gauss_newton import run_gauss_newton
 from goatlab.fit.losses import vertex_normals
 from goatlab.fit.optimise import Callback, FitParams, StageLog, run_stage
+from goatlab.fit.placement import recognise_setup, rig_camera_poses
 from goatlab.fit.quality import FRAME_BANDS, grade
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rig_observation import AnyObservation, RigFrame, RigObservation, observe_frame, observe_near
-from goatlab.fit.stages import HEADINGS_DEG, RECOVER_STAGE, RGBD_STAGES, TRACK_STAGE, Stage
+from goatlab.fit.stages import HEADINGS_DEG, RECOVER_STAGE, RGBD_STAGES, TRACK_STAGE, Stage, rig_stages
 from goatlab.fit.start import HeadingGuess, guess_heading, initial_params, turned, warm_start
 from goatlab.fit.subset import SubsetGoat, spread_vertices
 from goatlab.io.errors import GoatlabInputError
@@ -151,6 +152,7 @@ class FrameFitter:
                            else SubsetGoat(model, spread_vertices(model, track_vertices)))  # fmt: skip
         self.track_forward = subset_forward(self.track_goat)
         self.stages, self.track = tuple(stages), track
+        self.rig_stages = rig_stages(self.stages)  # a rig's capture of two views or more
         # A schedule that fits the detail: its basis built now (once, about half a second), not in a fit.
         self.detail = any("detail" in st.free for st in (*self.stages, track))
         if self.detail:
@@ -170,7 +172,7 @@ class FrameFitter:
         t0 = time.perf_counter()
         terms = FrameTerms(self.goat, obs)
         timings: dict[str, float] = {}
-        first, *rest = self.stages
+        first, *rest = self.rig_stages if isinstance(obs, RigObservation) and len(obs.views) >= 2 else self.stages
         placed = self.place(obs, terms, callback)
         params, logs = placed.params, [placed.log]
         timings[first.name] = placed.seconds
@@ -354,7 +356,9 @@ class FrameFitter:
         rig = None
         if isinstance(obs, RigObservation):
             views = [(v.name, v.obs, v.camera.world_to_camera) for v in obs.views]
-            rig = {"cameras": obs.names, "missing": obs.missing}
+            poses = rig_camera_poses([v.camera for v in obs.views], posed, params.orient[0].detach().double().numpy())
+            rig = {"cameras": obs.names, "missing": obs.missing, "setup": recognise_setup(poses),
+                   "poses": {p.name: p.summary() for p in poses}}  # fmt: skip
             if quick:
                 normals = vertex_normals(out.vertices[0], self.model.faces).double().numpy()
                 metrics = rig_quick_metrics(views, posed, normals, terms.tree)
@@ -368,7 +372,8 @@ class FrameFitter:
             metrics = frame_metrics(obs, posed, self.model.data.f)
         frames = [(params, terms)] if frames is None else frames
         unsure = (uncertainty.ShapeUncertainty({key: float("nan") for key in MEASUREMENT_KEYS}, None)
-                  if quick or not frames else self.shape_uncertainty(frames, metrics["chamfer"]))  # fmt: skip
+                  if quick or not frames else self.shape_uncertainty(frames, metrics["chamfer"],
+                                              uncertainty.rig_model_error(rig["setup"]) if rig else None))  # fmt: skip
         timings["metrics"] = time.perf_counter() - t1
         timings["total"] = time.perf_counter() - t0
         return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),

@@ -118,8 +118,7 @@ def world_floor() -> GroundPlane:
 
 def camera_floor(camera: Camera) -> GroundPlane:
     """The rig's floor in ``camera``'s frame: height(x_cam) = z of the point in the world."""
-    pose = camera.camera_to_world
-    return GroundPlane(pose[2, :3].copy(), float(pose[2, 3]), 1.0, 0.0)
+    return GroundPlane.from_camera_pose(camera.camera_to_world)
 
 
 @dataclasses.dataclass(eq=False)

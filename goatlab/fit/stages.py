@@ -352,6 +352,25 @@ RGBD_STAGES: tuple[Stage, ...] = (
     Stage("detail", ("detail",), {**FRAME_DATA_WEIGHTS, **DETAIL_PRIOR_WEIGHTS},
           lr=0.05, max_iters=60, patience=10, match_every=5, max_distance=0.04, sigma=0.012),
 )  # fmt: skip
+# A calibrated rig's capture of two views or more gives the shape stage more of the body (both flanks,
+# or the back from above): the stage named "shape" weighs its shape prior RIG_SHAPE_PRIOR_FACTOR times
+# a single view's (rig_stages); a single camera, also a rig's one, keeps RGBD_STAGES. Measured
+# (benchmarks/bench_placement.py, cold single frames, 6 a set-up; the shape stage's prior 0.02 ->
+# 0.005 -> 0.001): side + overhead in family chest width 3.6 -> 3.3 -> 2.2 mm MAE, hip width
+# 10.1 -> 7.3 -> 6.0, chest girth 12.0 -> 7.8 -> 5.1; on held-out body plans 8.1 -> 7.5 -> 8.0,
+# 7.7 -> 5.6 -> 4.7, 38.6 -> 34.3 -> 31.3; two sides in family hip width 12.1 -> 10.8 -> 10.6, the
+# rest within 0.5 mm. A longer shape stage (160 iterations) or a weaker prior in the pose stage too
+# did no better; a weaker detail prior changed nothing.
+RIG_SHAPE_PRIOR_FACTOR = 0.05
+
+
+def rig_stages(stages: Sequence[Stage]) -> tuple[Stage, ...]:
+    """The cold stages for a rig's capture of two views or more: ``stages`` with the shape prior of
+    the stage named ``shape`` weighed :data:`RIG_SHAPE_PRIOR_FACTOR` times theirs."""
+    return tuple(dataclasses.replace(st, weights={**st.weights, "shape": st.weights["shape"] * RIG_SHAPE_PRIOR_FACTOR})
+                 if st.name == "shape" and "shape" in st.weights else st for st in stages)  # fmt: skip
+
+
 TRACK_ITERS = 3  # Gauss-Newton steps a tracking step may take (TRACK_STAGE, below)
 # Tracking frees the pose alone: the shape (betas, scale) stays the cold fit's, so the measurements of
 # a tracked frame need no measuring (FrameFitter.track_step), and the joint shape fit over the

@@ -32,6 +32,28 @@ from goatlab.model.pca import ShapePrior
 # Re-measure after changing the fit or the space.
 MODEL_ERROR_MM = {"body_length": 13.2, "body_height": 9.3, "hip_height": 9.8, "chest_width": 31.8,
                   "hip_width": 23.4, "chest_girth": 71.7}  # fmt: skip
+# A calibrated rig's model error per set-up (goatlab.fit.placement.RIG_SETUPS, recognised by
+# goatlab.fit.placement.recognise_setup): a rig that sees the far side (two sides, overhead, the corridor)
+# decides the widths and the girth from data, and its error is its own: the RMS error (each divided by
+# its fit's misfit factor, as the std grows it) of cold single-frame fits (standing, walking) of 6 does
+# of the wide space's training populations, 11-12 fits a set-up that fitted (observed chamfer within 1.5
+# times the median), scripts/calibrate_rig_model_error.py (seed 9002, which no benchmark draws). A rig's
+# widths and girth under a prior that saw the far side still shrink by prior_share. A rig of no known
+# set-up keeps the single view's MODEL_ERROR_MM. Re-measure after changing the fit or the space.
+RIG_MODEL_ERROR_MM: dict[str, dict[str, float]] = {
+    "side": {"body_length": 7.4, "body_height": 5.2, "hip_height": 5.7, "chest_width": 16.1, "hip_width": 8.9,
+             "chest_girth": 40.6},
+    "side+overhead": {"body_length": 4.0, "body_height": 3.5, "hip_height": 5.0, "chest_width": 4.3, "hip_width": 5.3,
+                      "chest_girth": 11.7},
+    "side+oblique": {"body_length": 7.6, "body_height": 5.0, "hip_height": 5.7, "chest_width": 15.8, "hip_width": 6.0,
+                     "chest_girth": 41.4},
+    "two_sides": {"body_length": 3.8, "body_height": 3.2, "hip_height": 3.6, "chest_width": 1.5, "hip_width": 7.7,
+                  "chest_girth": 5.3},
+    "front+rear_quarter": {"body_length": 4.1, "body_height": 2.3, "hip_height": 4.3, "chest_width": 2.3,
+                           "hip_width": 6.4, "chest_girth": 11.5},
+    "corridor": {"body_length": 3.5, "body_height": 3.1, "hip_height": 12.6, "chest_width": 2.1, "hip_width": 6.7,
+                 "chest_girth": 7.9},
+}  # fmt: skip
 TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)
 # The measures one view leaves to the shape prior: the far side's widths and, through them, the
 # girth. Their model error shrinks under a prior that knows the goat (prior_share); the lengths and
@@ -42,6 +64,12 @@ PRIOR_DECIDED = ("chest_width", "hip_width", "chest_girth")
 # prior's (benchmarks/bench_shape.py, in-family row, 6 fits).
 MODEL_ERROR_FLOOR_SHARE = 0.4
 LOG_SCALE_SD = 0.05  # the posterior's prior on the log scale: size belongs to the shape space (scale_to_one)
+
+
+def rig_model_error(setup: str | None) -> dict[str, float]:
+    """The model error (mm per measure) of a rig fit of ``setup`` (:data:`RIG_MODEL_ERROR_MM`; the
+    single view's :data:`MODEL_ERROR_MM` for a set-up not recognised or not calibrated)."""
+    return RIG_MODEL_ERROR_MM.get(setup, MODEL_ERROR_MM) if setup is not None else MODEL_ERROR_MM
 
 
 def measurement_jacobian(data: ModelData) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Synthetic captures of calibrated rigs of 2-8 cameras: the same goats and poses as the single-view
 cases (:mod:`goatlab.synth.single_view`), seen at once by every camera of a set-up a farm can mount.
 
-:data:`RIG_SETUPS` names the set-ups the placement benchmark compares (``benchmarks/bench_placement.py``):
-one side camera, the two-camera rigs (a side camera with an overhead one at 2.0-2.5 m, or with an
+:data:`RIG_SETUPS` (held by :mod:`goatlab.fit.placement`, which recognises them in a fit) names the
+set-ups the placement benchmark compares (``benchmarks/bench_placement.py``): one side camera, the two-camera rigs (a side camera with an overhead one at 2.0-2.5 m, or with an
 oblique one from above; two side cameras facing each other across the corridor; a front quarter
 and a rear quarter camera on opposite sides) and the lab corridor's eight cameras
 (:func:`goatlab.capture.sim.corridor.corridor_cameras`). Each camera is drawn as its single-view
@@ -26,6 +26,7 @@ from goatlab.capture.frames import RGBDFrame, write_frame
 from goatlab.capture.sim.corridor import GOAT_CENTRE, corridor_cameras, corridor_scene
 from goatlab.capture.sim.raycast import Raycaster
 from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
+from goatlab.fit.placement import RIG_SETUPS
 from goatlab.fit.rig_observation import RigFrame
 from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
@@ -37,18 +38,6 @@ from goatlab.synth.single_view import placement_camera
 
 OVERHEAD_HEIGHT_M = (2.0, 2.5)  # an overhead camera's height over the floor, looking straight down
 OVERHEAD_OFFSET_M = 0.05  # ... within this of the goat's centre, per horizontal axis
-
-# Set-up -> its cameras: a placement of goatlab.synth.single_view.PLACEMENTS ("~" before it: on the
-# other side of the corridor from the first camera), "overhead", or "corridor" (the eight-camera lab rig).
-RIG_SETUPS: dict[str, tuple[str, ...]] = {
-    "side": ("side_2.0m",),
-    "side+overhead": ("side_2.0m", "overhead"),
-    "side+oblique": ("side_2.0m", "oblique_high"),
-    "two_sides": ("side_2.0m", "~side_2.0m"),
-    "front+rear_quarter": ("front_quarter", "~rear_quarter"),
-    "corridor": ("corridor",),
-}
-
 
 def overhead_camera(name: str, rng: np.random.Generator) -> Camera:
     """A camera 2.0-2.5 m over the floor above the goat's centre, looking straight down, the corridor
@@ -126,6 +115,24 @@ def rig_cases(
             cameras = rig_cameras(setup, rng)
             for posed in motion:
                 yield render_rig_case(model, goat, rest, posed, category, setup, cameras, rng, sensor)
+
+
+def matched_rig_cases(
+    model: ModelData, goats: Sequence[SyntheticGoat], categories: Sequence[str], setup: str, seed: int,
+    sensor: SensorParams = SensorParams(),
+) -> Iterator[RigCase]:  # fmt: skip
+    """For each goat and category one capture by a rig of ``setup`` (:data:`RIG_SETUPS`), the pose, the
+    rig's draw and the sensor's noise each seeded by ``(seed, goat index, category index)`` alone: every
+    set-up sees the same does in the same poses, and the set-ups whose first camera is the side camera
+    at 2 m share that camera (the placement benchmark's comparison)."""
+    corr = template_correspondence(model)
+    for i, goat in enumerate(goats):
+        rest = rest_mesh(goat, model, corr)
+        for j, category in enumerate(categories):
+            posed = next(iter(sequence(category, 1, np.random.default_rng([seed, i, j, 0]))))
+            cameras = rig_cameras(setup, np.random.default_rng([seed, i, j, 1]))
+            yield render_rig_case(model, goat, rest, posed, category, setup, cameras,
+                                  np.random.default_rng([seed, i, j, 2]), sensor)  # fmt: skip
 
 
 def write_rig_case(folder: str | os.PathLike, case: RigCase, model: ModelData, meshes: bool = True) -> Path:

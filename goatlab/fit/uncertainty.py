@@ -49,9 +49,9 @@ RIG_MODEL_ERROR_MM: dict[str, dict[str, float]] = {
                      "chest_girth": 41.4},
     "two_sides": {"body_length": 3.8, "body_height": 3.2, "hip_height": 3.6, "chest_width": 1.5, "hip_width": 7.7,
                   "chest_girth": 5.3},
-    "front+rear_quarter": {"body_length": 4.1, "body_height": 2.3, "hip_height": 4.3, "chest_width": 2.3,
+    "front+rear_quarter": {"body_length": 4.1, "body_height": 2.3, "hip_height": 4.4, "chest_width": 2.3,
                            "hip_width": 6.4, "chest_girth": 11.5},
-    "corridor": {"body_length": 3.5, "body_height": 3.1, "hip_height": 12.6, "chest_width": 2.1, "hip_width": 6.7,
+    "corridor": {"body_length": 3.5, "body_height": 3.1, "hip_height": 12.7, "chest_width": 2.1, "hip_width": 6.7,
                  "chest_girth": 7.9},
 }  # fmt: skip
 TYPICAL_CHAMFER_MM = 3.6  # the observed chamfer of those fits (median; 90th percentile 4.8 mm)

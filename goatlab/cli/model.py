@@ -148,6 +148,7 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
 
     import torch
 
+    from goatlab.capture.rig_sources import open_rig_source
     from goatlab.capture.sources import open_source
     from goatlab.fit.keypoints2d import keypoint_finder
     from goatlab.fit.rgbd import FrameFitter
@@ -162,13 +163,21 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
         stages = read_stages(args.stages, SINGLE_VIEW_TERMS, SINGLE_VIEW_PARAMETERS, args.model, SOLVERS)
         cold, track = single_view_stages(stages, args.stages)
     torch.set_num_threads(1)
+    rig = args.rig is not None
+    if len(args.sources) > 1 and not rig:
+        raise GoatlabInputError(f"{len(args.sources)} sources ({', '.join(args.sources)}): several cameras need "
+                                f"the rig that took them (--rig rig.json, or a dataset's cameras.json)")  # fmt: skip
+    if rig and (args.keypoints or args.detector):
+        raise GoatlabInputError("--keypoints and --detector are a single camera's; a rig's fit uses every view's depth")
+    args.source = args.sources[0] if not rig else " + ".join(args.sources)
     detector = keypoint_finder(args.keypoints, args.detector, args.source)  # refuses both at once
     check_breed(args)
     check_output_folder(args.out)
     herd = herd_target(args, [str(args.source)])
     prior = shape_prior_for(args, herd, str(args.source), args.json)
     fitter = FrameFitter(GoatModel(model_data(args.model), shape_prior=prior), cold, track)
-    with open_source(args.source, fitter.model.data) as source:
+    opened = open_rig_source(args.sources, args.rig) if rig else open_source(args.source, fitter.model.data)
+    with opened as source:
         frames = ((f.name, f.frame) for f in source)
         if args.max_frames:
             frames = itertools.islice(frames, args.max_frames)
@@ -176,6 +185,8 @@ def cmd_fit_rgbd(args: argparse.Namespace) -> None:
         def progress(o) -> None:  # on stdout: stderr holds nothing but a refusal
             if not args.json:
                 what = f"{o.fit.quality['flag']}, chamfer {o.fit.metrics['chamfer']:.1f} mm" if o.fit else o.error
+                if o.fit is not None and o.fit.rig is not None and o.fit.rig["missing"]:
+                    what += f" (without {', '.join(o.fit.rig['missing'])})"
                 print(f"  frame {o.name}: {what}", flush=True)
 
         result = fit_source(frames, fitter, args.out, str(args.source), detector, progress, args.keep_failed)
@@ -336,8 +347,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_register)
 
     p = sub.add_parser("fit-rgbd", help="fit the model to one RGBD frame, a folder of frames or a .mkv recording; measure")
-    p.add_argument("source", help="a frame folder, a folder of frame folders, a synthetic frame (views/), a .mkv, "
-                   "kinect[:DEVICE] (a live Azure Kinect; needs pyk4a) or synthetic (a rendered walk)")
+    p.add_argument("sources", nargs="+", metavar="source",
+                   help="a frame folder, a folder of frame folders, a synthetic frame (views/), a .mkv, kinect[:DEVICE] "
+                   "(a live Azure Kinect; needs pyk4a) or synthetic (a rendered walk); with --rig, one per camera of "
+                   "the rig, each named by its camera (top.mkv side.mkv: matched by timestamp; FRAME/views/left "
+                   "FRAME/views/top: one capture; or folders of frame folders, matched by frame name)")
+    p.add_argument("--rig", metavar="RIG.json", help="the calibrated rig of several sources (a goatlab.rig/1 file "
+                   "from goatlab calibrate, or a dataset's goatlab.cameras/1 cameras.json): one fit of every "
+                   "camera's view at once, in the rig's world frame")
     p.add_argument("--out", required=True, help="the fit folder to write")
     p.add_argument("--keypoints", help="2D keypoints (keypoints.json) of a single frame")
     p.add_argument("--detector", help="a keypoint detector plugin, NAME[:MODEL_FILE] (e.g. onnx:goat.onnx)")

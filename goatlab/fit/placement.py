@@ -102,16 +102,20 @@ def placement_warnings(pose: CameraPose) -> list[str]:
 OUT_OF_STEP_FACTOR, OUT_OF_STEP_MM = 2.0, 5.0  # a view this far past the best view's chamfer is out of step
 
 
-def rig_warnings(rig: dict) -> list[str]:
-    """Lines about a rig fit (``RGBDFit.rig``): each camera the fit did without, and why; each view
-    whose own chamfer is over :data:`OUT_OF_STEP_FACTOR` times (and :data:`OUT_OF_STEP_MM` more than)
-    the best view's (out of sync with the others, or moved since calibration)."""
-    lines = [f"camera {name!r} not used: {why}" for name, why in rig.get("missing", {}).items()]
+def out_of_step(rig: dict) -> list[str]:
+    """One line per view of a rig fit (``RGBDFit.rig``) whose own chamfer is over
+    :data:`OUT_OF_STEP_FACTOR` times (and :data:`OUT_OF_STEP_MM` more than) the best view's: out of sync
+    with the others, or moved since calibration (a fit with such a view is graded poor)."""
     views = rig.get("views") or {}
-    if len(views) >= 2:
-        best = min(m["chamfer"] for m in views.values())
-        for name, m in views.items():
-            if m["chamfer"] > max(OUT_OF_STEP_FACTOR * best, best + OUT_OF_STEP_MM):
-                lines.append(f"camera {name!r} is {m['chamfer']:.0f} mm off the fit where the best view is "
-                             f"{best:.0f} mm: out of sync with the others, or moved since calibration")  # fmt: skip
-    return lines
+    if len(views) < 2:
+        return []
+    best = min(m["chamfer"] for m in views.values())
+    return [f"camera {name!r} is {m['chamfer']:.0f} mm off the fit where the best view is {best:.0f} mm: out of "
+            f"sync with the others, or moved since calibration"
+            for name, m in views.items() if m["chamfer"] > max(OUT_OF_STEP_FACTOR * best, best + OUT_OF_STEP_MM)]
+
+
+def rig_warnings(rig: dict) -> list[str]:
+    """Lines about a rig fit (``RGBDFit.rig``): each camera the fit did without, and why; each view out
+    of step with the others (:func:`out_of_step`)."""
+    return [f"camera {name!r} not used: {why}" for name, why in rig.get("missing", {}).items()] + out_of_step(rig)

@@ -26,6 +26,7 @@ from goatlab.fit.frame_terms import FrameTerms, subset_forward
 from goatlab.fit.gauss_newton import run_gauss_newton
 from goatlab.fit.losses import vertex_normals
 from goatlab.fit.optimise import Callback, FitParams, StageLog, run_stage
+from goatlab.fit.placement import out_of_step
 from goatlab.fit.quality import FRAME_BANDS, grade
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rig_observation import AnyObservation, RigFrame, RigObservation, observe_frame, observe_near
@@ -370,9 +371,13 @@ class FrameFitter:
         unsure = (uncertainty.ShapeUncertainty({key: float("nan") for key in MEASUREMENT_KEYS}, None)
                   if quick or not frames else self.shape_uncertainty(frames, metrics["chamfer"]))  # fmt: skip
         timings["metrics"] = time.perf_counter() - t1
+        quality = grade(metrics, FRAME_BANDS)
+        if rig is not None and out_of_step(rig):
+            quality = {"flag": "failed" if quality["flag"] == "failed" else "poor",
+                       "reasons": quality["reasons"] + out_of_step(rig)}  # fmt: skip
         timings["total"] = time.perf_counter() - t0
         return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),
-                       stages=logs, metrics=metrics, quality=grade(metrics, FRAME_BANDS), timings_s=timings,
+                       stages=logs, metrics=metrics, quality=quality, timings_s=timings,
                        measurements=measurements, std=unsure.std, ground=obs.ground, centroid=obs.points.mean(axis=0),
                        shape_prior=self.model.shape_prior.name, shape_space=self.model.data.shape_space_id(),
                        shape_cov=unsure.shape_cov, rig=rig)  # fmt: skip

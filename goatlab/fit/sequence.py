@@ -221,7 +221,10 @@ def fit_source(
     rows = [{"frame": o.name, "warm": o.warm, "error": o.error,
              **({} if o.fit is None else {"quality": o.fit.quality["flag"], "metrics": o.fit.metrics,
                                            "measurements": o.fit.measurements.to_json_dict(),
-                                           "seconds": o.fit.timings_s["total"]})} for o in outcomes]  # fmt: skip
+                                           "seconds": o.fit.timings_s["total"]}),
+             **({} if o.fit is None or o.fit.rig is None else {"views": o.fit.rig["cameras"],
+                                                                "missing": o.fit.rig["missing"]})}
+            for o in outcomes]  # fmt: skip
     joint = None if shape is None else {"keyframes": shape.names, "seconds": shape.seconds,
                                         "iterations": shape.log.iterations, "converged": shape.log.converged}  # fmt: skip
     doc = {"format": "goatlab.frames/1", "source": source, "best": best.name, "measured_by": "joint" if shape else

@@ -23,6 +23,8 @@ import trimesh
 
 from goatlab.capture.cameras import Camera, write_cameras
 from goatlab.capture.frames import RGBDFrame, write_frame
+from goatlab.capture.rig import Rig, write_rig
+from goatlab.capture.sim.mkv_writer import KinectMkvWriter, RecordingInfo, calibration_json
 from goatlab.capture.sim.corridor import GOAT_CENTRE, corridor_cameras, corridor_scene
 from goatlab.capture.sim.raycast import Raycaster
 from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
@@ -143,3 +145,38 @@ def write_rig_case(folder: str | os.PathLike, case: RigCase, model: ModelData, m
         save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
     (gt / "measurements.json").write_text(json.dumps(case.gt_measurements.to_json_dict(), indent=1) + "\n")
     return out
+
+
+def write_rig_recordings(
+    folder: str | os.PathLike, cases: Sequence[RigCase], fps: float = 30.0, offset_ms: dict[str, float] | None = None,
+    drop: dict[str, set[int]] | None = None,
+) -> list[Path]:  # fmt: skip
+    """One Azure Kinect recording per camera of a sequence of rig captures (``<camera>.mkv``, depth and
+    IR, no colour track) and the rig file ``rig.json`` (``goatlab.rig/1``) of its cameras; returns the
+    recordings' paths.
+
+    Args:
+        cases: consecutive captures of one rig (the first's cameras are the rig).
+        fps: capture rate; capture k is stamped k / fps after the files' zero.
+        offset_ms: camera -> its clock's offset (a sync fault when over the matching tolerance).
+        drop: camera -> the captures it drops (not written).
+    """
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    cameras = list(cases[0].frame.cameras.values())
+    offset_ms, drop = offset_ms or {}, drop or {}
+    paths = []
+    for i, cam in enumerate(cameras):
+        serial = f"{i:012d}"
+        info = RecordingInfo(calibration_json(cam.intrinsics, None, np.eye(4), serial),
+                             depth_size=(cam.intrinsics.width, cam.intrinsics.height), color_size=None, fps=fps,
+                             serial=serial)  # fmt: skip
+        with KinectMkvWriter(out / f"{cam.name}.mkv", info, uid_seed=i) as w:
+            for k, case in enumerate(cases):
+                if k in drop.get(cam.name, set()):
+                    continue
+                depth = case.frame.frames[cam.name].depth
+                w.write_capture(int(round(1e6 * k / fps + 1e3 * offset_ms.get(cam.name, 0.0))) + 100_000, depth, depth)
+        paths.append(out / f"{cam.name}.mkv")
+    write_rig(out / "rig.json", Rig(cameras, {c.name: f"{i:012d}" for i, c in enumerate(cameras)}, {}))
+    return paths

@@ -1,0 +1,122 @@
+"""Fitting several calibrated cameras at once: ``fit-rgbd`` of a rig's view folders and recordings, a
+camera dropping out, and the refusals that keep a fit from being silently misaligned."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from goatlab.capture.rig_frames import RigFrame
+from goatlab.cli import main
+from goatlab.model import ModelData
+
+SIDE, TOP = "cam0_side_2.0m", "overhead"
+
+
+@pytest.fixture(scope="module")
+def walk(model_data: ModelData) -> list:
+    """Three captures of one doe walking under a side + overhead rig (0.2 m apart: a fast walk)."""
+    from goatlab.synth.herd import sample_herd
+    from goatlab.synth.rig_views import rig_cases
+
+    rng = np.random.default_rng(3)
+    return list(rig_cases(model_data, sample_herd(1, rng, model_data), ["walking"], 3, rng, "side+overhead"))
+
+
+@pytest.fixture(scope="module")
+def capture(walk, model_data: ModelData, tmp_path_factory):
+    """The first capture as ``goatlab synth`` writes one: views/<camera>/ and cameras.json."""
+    from goatlab.synth.rig_views import write_rig_case
+
+    return write_rig_case(tmp_path_factory.mktemp("rig") / "frame", walk[0], model_data)
+
+
+def _refusal(capsys, argv: list[str], names: str) -> str:
+    code = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and names in err[0], err
+    return err[0]
+
+
+def test_view_folders_are_fitted_at_once_in_the_rigs_world(capture, walk, tmp_path) -> None:
+    out = tmp_path / "fit"
+    views = [str(capture / "views" / n) for n in (SIDE, TOP)]
+    assert main(["fit-rgbd", *views, "--rig", str(capture / "cameras.json"), "--out", str(out)]) == 0
+    quality = json.loads((out / "fit.json").read_text())["quality"]
+    assert quality["rig"]["cameras"] == [SIDE, TOP] and quality["rig"]["missing"] == {}
+    assert set(quality["rig"]["views"]) == {SIDE, TOP}
+    # The fitted surface lies on the true one in the world frame (the floor at z = 0), not in a camera's.
+    posed = trimesh.load(out / "posed.ply", process=False).vertices
+    assert cKDTree(walk[0].gt_mesh.vertices).query(posed)[0].mean() < 0.012
+    assert abs(posed[:, 2].min()) < 0.03
+
+
+def test_recordings_are_matched_by_time_and_a_dropped_frame_fitted_without(walk, tmp_path) -> None:
+    from goatlab.synth.rig_views import write_rig_recordings
+
+    paths = write_rig_recordings(tmp_path / "rec", walk, drop={TOP: {1}})
+    out = tmp_path / "fit"
+    assert main(["fit-rgbd", *map(str, paths), "--rig", str(tmp_path / "rec" / "rig.json"), "--out", str(out)]) == 0
+    rows = json.loads((out / "frames.json").read_text())["frames"]
+    assert [r["frame"] for r in rows] == ["00000", "00001", "00002"]
+    assert [r["views"] for r in rows] == [[SIDE, TOP], [SIDE], [SIDE, TOP]]
+    assert TOP in rows[1]["missing"] and rows[0]["missing"] == {}
+    assert not rows[0]["warm"] and all(r["warm"] for r in rows[1:])  # tracked on rig captures
+
+
+def _rewritten(src, dst, change) -> str:
+    doc = json.loads(src.read_text())
+    change(doc["cameras"])
+    dst.write_text(json.dumps(doc))
+    return str(dst)
+
+
+def _turned(cameras: list[dict]) -> None:
+    """The side camera turned 6 degrees about the world's x axis (knocked since calibration)."""
+    from scipy.spatial.transform import Rotation
+
+    m = np.array(cameras[0]["camera_to_world"])
+    m[:3, :3] = Rotation.from_euler("x", 6, degrees=True).as_matrix() @ m[:3, :3]
+    cameras[0]["camera_to_world"] = m.tolist()
+
+
+def test_a_rig_that_does_not_match_its_frames_is_refused(capture, tmp_path, capsys) -> None:
+    views = [str(capture / "views" / n) for n in (SIDE, TOP)]
+    out = ["--out", str(tmp_path / "fit")]
+    rig = capture / "cameras.json"
+    _refusal(capsys, ["fit-rgbd", *views, *out], "--rig")
+    _refusal(capsys, ["fit-rgbd", views[0], str(capture / "views" / "nope"), "--rig", str(rig), *out], "'nope' is not in")
+    _refusal(capsys, ["fit-rgbd", views[0], views[0], "--rig", str(rig), *out], "two paths of camera")
+    focal = _rewritten(rig, tmp_path / "focal.json", lambda cams: cams[1]["intrinsics"].update(fx=cams[1]["intrinsics"]["fx"] + 5))
+    assert "fx" in _refusal(capsys, ["fit-rgbd", *views, "--rig", focal, *out], f"camera '{TOP}'")
+    moved = _rewritten(rig, tmp_path / "moved.json", _turned)
+    assert "calibrate again" in _refusal(capsys, ["fit-rgbd", *views, "--rig", moved, *out], f"camera '{SIDE}'")
+    kp = tmp_path / "kp.json"
+    kp.write_text("{}")
+    _refusal(capsys, ["fit-rgbd", *views, "--rig", str(rig), "--keypoints", str(kp), *out], "single camera")
+    assert not (tmp_path / "fit").exists()
+
+
+def test_recordings_out_of_sync_are_refused(walk, tmp_path, capsys) -> None:
+    from goatlab.synth.rig_views import write_rig_recordings
+
+    paths = write_rig_recordings(tmp_path / "rec", walk[:2], offset_ms={TOP: 15.0})
+    line = _refusal(capsys, ["fit-rgbd", *map(str, paths), "--rig", str(tmp_path / "rec" / "rig.json"), "--out",
+                             str(tmp_path / "fit")], "sync fault")  # fmt: skip
+    assert "15.0 ms" in line and not (tmp_path / "fit").exists()
+
+
+def test_a_view_from_another_moment_is_graded_poor_not_silently_fitted(walk, model_data: ModelData) -> None:
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.rig_observation import observe_rig
+    from goatlab.model import GoatModel
+
+    first, last = walk[0].frame, walk[2].frame  # 0.4 m of walking apart
+    mixed = RigFrame({SIDE: first.frames[SIDE], TOP: last.frames[TOP]}, first.cameras)
+    fit = FrameFitter(GoatModel(model_data)).fit(observe_rig(mixed))
+    assert fit.quality["flag"] != "good"
+    assert any("out of sync" in r for r in fit.quality["reasons"])

@@ -173,18 +173,26 @@ def rig_frame_metrics(
 
 
 def rig_quick_metrics(
-    views: Sequence[tuple[str, DepthView, np.ndarray]], posed: np.ndarray, normals: np.ndarray, tree: cKDTree,
+    views: Sequence[tuple[str, DepthView, np.ndarray, cKDTree]], posed: np.ndarray, normals: np.ndarray,
 ) -> dict[str, float]:  # fmt: skip
-    """:func:`quick_frame_metrics` of a fit seen by several cameras (world frame): the points of every
-    view (``tree``: their KD-tree, world) against the vertices visible in any view."""
-    points = evenly(tree.data, QUICK_POINTS)
-    _, nearest = cKDTree(posed, balanced_tree=False, compact_nodes=False).query(points, workers=1)
-    s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
-    seen = np.zeros(len(posed), bool)
-    for _, view, w2c in views:
-        seen |= visible_vertices(view, _in_camera(w2c, posed), _in_camera(w2c, normals, False))
-    m2s = tree.query(evenly(posed[seen], QUICK_POINTS), workers=1)[0] if seen.any() else np.array([np.inf])
-    out = {"scan_to_mesh": float(s2m.mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}
+    """:func:`quick_frame_metrics` of a fit seen by several cameras (world frame): an even sample of
+    every view's points against the fitted vertices' tangent planes, and the vertices visible in each
+    view against that view's points (``views``: name, view in its camera frame, (4, 4) world ->
+    camera, and a KD-tree of the view's points in its camera frame)."""
+    share = max(1, QUICK_POINTS // len(views))
+    posed_tree = cKDTree(posed, balanced_tree=False, compact_nodes=False)
+    s2m, m2s, seen = [], [], np.zeros(len(posed), bool)
+    for _, view, w2c, tree in views:
+        points = evenly(view.points, share) @ w2c[:3, :3] - w2c[:3, :3].T @ w2c[:3, 3]  # camera -> world
+        _, nearest = posed_tree.query(points, workers=1)
+        s2m.append(np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1)))
+        cam = _in_camera(w2c, posed)
+        vis = visible_vertices(view, cam, _in_camera(w2c, normals, False))
+        seen |= vis
+        if vis.any():
+            m2s.append(tree.query(evenly(cam[vis], share), workers=1)[0])
+    out = {"scan_to_mesh": float(np.concatenate(s2m).mean() * 1000),
+           "mesh_to_scan": float(np.concatenate(m2s).mean() * 1000) if m2s else float("inf")}  # fmt: skip
     out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
     out["visible_vertices"] = int(seen.sum())
     return out

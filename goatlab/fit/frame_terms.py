@@ -211,15 +211,20 @@ class FrameTerms:
         names = list(model.landmark_names)
         if isinstance(obs, RigObservation):
             self.views = [ViewTerms(v.obs, names, dtype, self.rng, v.rotation, v.translation) for v in obs.views]
-            self.tree = cKDTree(obs.points)
         else:
             self.views = [ViewTerms(obs, names, dtype, self.rng)]
-            self.tree = self.views[0].tree
         self.n_up = torch.as_tensor(obs.ground.normal, dtype=dtype)
         self.priors = Priors.build(model.joint_names, subset_collisions(goat), dtype, model.shape_prior)
         self.soles = sole_vertices(goat)
         self.s2m: Pairs | None = None
         self.m2s: Pairs | None = None
+
+    @property
+    def tree(self) -> cKDTree:
+        """A single view's KD-tree of its points (camera frame)."""
+        if len(self.views) > 1:
+            raise AttributeError("a rig's points have one KD-tree per view (FrameTerms.views)")
+        return self.views[0].tree
 
     def refresh(self, out: SubsetOutput, stage: Stage) -> None:
         """Visibility, correspondences and contour pairs of every view for the current pose."""

@@ -157,6 +157,7 @@ class FrameFitter:
         if self.detail:
             _ = self.goat.detail_dirs, self.track_goat.detail_dirs
         self._dm: np.ndarray | None = None  # the measurement Jacobian (a cache: the same for every frame)
+        self.shape_space = model.data.shape_space_id()  # hashed once: 12 ms a fit, a tenth of a tracked frame's
 
     def fit(self, obs: AnyObservation, callback: Callback | None = None, quick: bool = False) -> RGBDFit:
         """Cold fit: placed from the heading :meth:`place` picks, then the pose and shape stages (a
@@ -358,7 +359,8 @@ class FrameFitter:
             rig = {"cameras": obs.names, "missing": obs.missing}
             if quick:
                 normals = vertex_normals(out.vertices[0], self.model.faces).double().numpy()
-                metrics = rig_quick_metrics(views, posed, normals, terms.tree)
+                trees = [view.tree for view in terms.views]
+                metrics = rig_quick_metrics([(*v, t) for v, t in zip(views, trees)], posed, normals)
             else:
                 both = rig_frame_metrics(views, obs.points, posed, self.model.data.f)
                 metrics, rig["views"] = both.metrics, both.views
@@ -379,7 +381,7 @@ class FrameFitter:
         return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),
                        stages=logs, metrics=metrics, quality=quality, timings_s=timings,
                        measurements=measurements, std=unsure.std, ground=obs.ground, centroid=obs.points.mean(axis=0),
-                       shape_prior=self.model.shape_prior.name, shape_space=self.model.data.shape_space_id(),
+                       shape_prior=self.model.shape_prior.name, shape_space=self.shape_space,
                        shape_cov=unsure.shape_cov, rig=rig)  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:

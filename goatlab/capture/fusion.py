@@ -85,7 +85,7 @@ def fuse_depth_views(
     except RuntimeError as err:
         raise GoatlabInputError("depth fusion: the readings are too sparse to form a surface") from err
     colors = mesh.vertex.colors.numpy() if "colors" in mesh.vertex else None
-    vertices, faces, colors = _canonical(*_largest_components(
+    vertices, faces, colors = _canonical(*largest_components(
         mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy(), colors, min_component_fraction
     ))  # fmt: skip
     return trimesh.Trimesh(vertices, faces, vertex_colors=None if colors is None else _rgba(colors), process=False)
@@ -286,7 +286,7 @@ def _integrate(
     return grid
 
 
-def _largest_components(
+def largest_components(
     vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, min_fraction: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """The mesh without the components smaller than ``min_fraction`` of the largest, in triangles.

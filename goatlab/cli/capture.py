@@ -114,6 +114,8 @@ def cmd_fuse(args: argparse.Namespace) -> None:
     from goatlab.capture.fuse_recordings import FuseConfig, fuse_recordings
     from goatlab.capture.rig import read_rig
 
+    if args.window < 1:
+        raise GoatlabInputError(f"--window must be at least 1 (captures fused into one scan), got {args.window}")
     paths = _recording_paths(args.recordings)
     rig = read_rig(args.rig)
     out = check_output_folder(args.out)
@@ -121,6 +123,8 @@ def cmd_fuse(args: argparse.Namespace) -> None:
     res = fuse_recordings(paths, rig, out, cfg, rig_path=str(args.rig), progress=not args.json)
     summary = {"format": "goatlab.fuse/1", "out": str(out), "written": res.written, "already_done": res.skipped,
                "empty_captures": res.empty, "left_out": res.left_out, "sync": res.sync.to_json()}  # fmt: skip
+    if args.window > 1:
+        summary["windows"] = _fuse_windows(out, args)
     if args.json:
         print(json.dumps(summary, indent=2))
         return
@@ -128,6 +132,20 @@ def cmd_fuse(args: argparse.Namespace) -> None:
         print(f"  sync: {line}")
     print(f"{len(res.sync.captures)} synchronised captures: {len(res.written)} scans written, "
           f"{len(res.skipped)} already done, {res.empty} without a goat; dataset {out}")  # fmt: skip
+    if args.window > 1:
+        print(f"{len(summary['windows'])} windows of {args.window} captures fused through the goat model "
+              f"(<pass>/window_<first>-<last>/scan.ply)")  # fmt: skip
+
+
+def _fuse_windows(out: Path, args: argparse.Namespace) -> list[dict]:
+    """The dataset's passes fused ``--window`` captures at a time (:mod:`goatlab.fit.window_dataset`)."""
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.window_dataset import dataset_windows, fuse_dataset_windows
+    from goatlab.model import GoatModel
+
+    dataset_windows(out, args.window)  # refused before the model loads
+    say = None if args.json else (lambda line: print(line, flush=True))
+    return fuse_dataset_windows(out, args.window, FrameFitter(GoatModel(model_data(args.model))), say=say)
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -167,6 +185,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--background", type=at_least(1), default=4,
                    help="the first captures show the empty corridor: the static background (default 4)")
     p.add_argument("--every", type=at_least(1), default=1, help="fuse every n-th capture")
+    p.add_argument("--window", type=int, default=1, metavar="N",
+                   help="also fuse N consecutive captures of a pass into one scan through the fitted goat model "
+                        "(<pass>/window_<first>-<last>/; default 1: each capture alone)")
+    p.add_argument("--model", help="model .npz for --window (default: the shipped one)")
     p.add_argument("--sync-tolerance-ms", type=float, default=5.0, help="frames of one capture lie this close (ms)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_fuse)

@@ -143,3 +143,26 @@ def write_rig_case(folder: str | os.PathLike, case: RigCase, model: ModelData, m
         save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
     (gt / "measurements.json").write_text(json.dumps(case.gt_measurements.to_json_dict(), indent=1) + "\n")
     return out
+
+
+WALK_SPEED_M_S = 0.8  # a goat's walk past the rig, metres a second
+WALK_CYCLE_HZ = 1.0  # ... a gait cycle a second
+
+
+def walk_cases(
+    model: ModelData, goat: SyntheticGoat, captures: int, fps: float, setup: str, rng: np.random.Generator,
+    with_masks: bool = True, sensor: SensorParams = SensorParams(),
+) -> list[RigCase]:  # fmt: skip
+    """``captures`` consecutive captures, ``fps`` a second, of ``goat`` walking past a rig of ``setup``
+    (:data:`RIG_SETUPS`) at :data:`WALK_SPEED_M_S`, a gait cycle every 1 / :data:`WALK_CYCLE_HZ` s;
+    ``with_masks``: each frame carries its true goat mask (as ``goatlab fuse``'s segmented views do)."""
+    rest = rest_mesh(goat, model, template_correspondence(model))
+    span_s = (captures - 1) / fps
+    motion = sequence("walking", captures, rng, travel_m=WALK_SPEED_M_S * span_s, cycles=WALK_CYCLE_HZ * span_s)
+    cameras = rig_cameras(setup, rng)
+    cases = [render_rig_case(model, goat, rest, p, "walking", setup, cameras, rng, sensor) for p in motion]
+    for i, case in enumerate(cases):
+        case.frame.name = f"capture_{i:05d}"
+        if with_masks:
+            case.frame.frames = {n: dataclasses.replace(f, mask=case.masks[n]) for n, f in case.frame.frames.items()}
+    return cases

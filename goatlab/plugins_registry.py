@@ -8,6 +8,7 @@ with it from ``plugins/`` as ``goatlab.plugins``, and the synthetic walk of :mod
     [project.entry-points."goatlab.plugins"]
     "keypoints.onnx" = "goatlab.plugins.onnx_keypoints:OnnxKeypointDetector"    # a KeypointDetector
     "source.azure_kinect" = "goatlab.plugins.pyk4a_source:AzureKinectSource"    # a FrameSource
+    "source.azure_kinect_rig" = "goatlab.plugins.pyk4a_source:open_kinect_rig"  # camera -> FrameSource
     "source.synthetic" = "goatlab.synth.single_view:SyntheticWalk"              # a FrameSource
 
 Kinds: ``keypoints`` (:class:`goatlab.fit.keypoints2d.KeypointDetector`) and ``source``

@@ -34,6 +34,14 @@ draws the points, the goat and its measurements, ``live_panel`` holds the widget
     goatlab ui live synthetic --frames 20 --seed 3 --export session.csv
     goatlab ui live recordings/doe_17.mkv
     goatlab ui live kinect
+    goatlab ui live top.mkv side.mkv --rig rig.json   # a rig's recordings, matched by timestamp
+    goatlab ui live kinect:0 kinect:1 --rig rig.json  # wired-synced Kinects (the rig file's serials checked)
+
+With ``--rig``, the sources are the rig's cameras (one each: recordings or frame folders named by their
+camera, :func:`goatlab.capture.rig_sources.open_rig_source`, or live Kinects matched as they arrive,
+:func:`goatlab.capture.live_rig.open_live_rig`): each capture is fitted at once in the rig's world
+frame (floor z = 0), each camera drawn (its frustum and its points in its colour), the panel naming
+the cameras each fit used and those missing.
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ import viser
 
 from goatlab.capture.frames import RGBDFrame
 from goatlab.capture.pacing import SENSOR_FPS, LatestFrames
+from goatlab.capture.rig_frames import RigFrame
 from goatlab.capture.sources import FrameSource, NamedFrame, camera_device
 from goatlab.fit.joint import ShapeRefiner
 from goatlab.fit.keypoints2d import Keypoints2D, keypoint_finder
@@ -67,7 +76,7 @@ from goatlab.model import DEFAULT_MODEL_PATH, GoatModel
 from goatlab.ui.common import check_port, guarded, notify, report, serve_forever, start_server
 from goatlab.ui.live_panel import LivePanel
 from goatlab.ui.live_scene import LiveScene
-from goatlab.ui.live_source import Player, each_frame, source_opener
+from goatlab.ui.live_source import Player, each_frame, rig_opener, source_opener
 
 
 RATE_WINDOW = 10  # fits (and frames drawn) whose times give the rates shown
@@ -118,6 +127,8 @@ class LiveApp:
         self.starts: collections.Counter[str] = collections.Counter()  # frames tracked, recovered, fitted cold
         self.seams: collections.Counter[str] = collections.Counter()  # the same, of the frames at a seam
         self.rows: list[dict] = []
+        self.missing: collections.Counter[str] = collections.Counter()  # a rig's fits each camera was missing from
+        self.rig_fits = 0  # a rig's fits since the last (re)start
         self.last: FrameOutcome | None = None
         self._at_seam = False  # the frame being fitted is the first of a later pass
         self.seconds: collections.deque[float] = collections.deque(maxlen=RATE_WINDOW)  # the last fits' times
@@ -234,6 +245,8 @@ class LiveApp:
             self.outcomes, self.passes, self.last = 0, 0, None
             self.starts.clear()
             self.seams.clear()
+            self.missing.clear()
+            self.rig_fits = 0
             self.rows = []
             guarded(self.error)(self._play_source)()  # a bad source or frame, or a bug, is shown; the thread lives on
             if not self.player.restart_asked:
@@ -320,7 +333,7 @@ class LiveApp:
 
     # ---- display --------------------------------------------------------------------------------
 
-    def show_points(self, frame: RGBDFrame) -> None:
+    def show_points(self, frame: RGBDFrame | RigFrame) -> None:
         """Draw a frame's points (counted in the rate of frames drawn)."""
         self.drawn.append(time.monotonic())
         self.scene.show_points(frame)
@@ -333,6 +346,9 @@ class LiveApp:
             return
         if fit.quality["flag"] != "failed":
             self.fits.append(fit)
+        if fit.rig is not None:
+            self.rig_fits += 1
+            self.missing.update(fit.rig["missing"].keys())
         self.seconds.append(fit.timings_s["total"])
         self.scene.show_fit(fit)
         self.gui.show_measurements(outcome.name, fit)
@@ -349,8 +365,9 @@ class LiveApp:
 
 
 def main(
-    source: Annotated[str | None, tyro.conf.arg(metavar="[SOURCE]")] = None,
+    sources: Annotated[tuple[str, ...], tyro.conf.arg(metavar="[SOURCE ...]")] = (),
     /,
+    rig: Path | None = None,
     model: Path = DEFAULT_MODEL_PATH,
     port: int = 8080,
     host: str = "127.0.0.1",
@@ -374,6 +391,9 @@ def main(
         source: a frame folder, a folder of frame folders, a synthetic frame (its views/), an Azure Kinect
             .mkv recording, "kinect" / "kinect:DEVICE" for a live Azure Kinect (needs pyk4a), or "synthetic" for
             a doe walking past a side camera, rendered before it plays; default: the sample sequence of sample_data/sequence.
+            Several: one per camera of --rig (recordings or frame folders named by their camera, or kinect:N each).
+        rig: the rig (goatlab.rig/1 from goatlab calibrate, or a dataset's cameras.json) whose cameras the
+            sources are: fitted at once in its world frame, each view drawn; needed for several sources.
         model: the goat model to fit.
         port: the port to serve on.
         host: the address to serve on; 127.0.0.1 keeps it on this machine (another prints a warning).
@@ -397,9 +417,16 @@ def main(
     """
     check_port(host, port)  # a bad port, model file or source is refused here, not in the browser
     goat_model = GoatModel.load(model)
-    opener = source_opener(source, goat_model.data, frames, seed)
-    if camera_device(source or "") is not None:  # the camera opens (its SDK and the device are there)
-        opener().close()
+    source = " + ".join(sources) if sources else None
+    camera = any(camera_device(s) is not None for s in sources)
+    if rig is not None or len(sources) > 1:  # several cameras
+        if keypoints is not None or detector is not None:
+            raise GoatlabInputError("--keypoints and --detector are a single camera's; a rig's fit uses every view's depth")
+        opener = rig_opener(sources, rig)  # the rig's refusals: cameras, intrinsics, sync, devices
+    else:
+        opener = source_opener(source, goat_model.data, frames, seed)
+        if camera:  # the camera opens (its SDK and the device are there)
+            opener().close()
     if herd is not None:
         HerdDB(herd).close()  # an unreadable or foreign file
     if goat is not None:
@@ -411,10 +438,10 @@ def main(
         session_suffix(export)
         if not export.parent.is_dir():
             raise GoatlabInputError(f"{export}: no folder {export.parent} to write the session in")
-    finder = keypoint_finder(keypoints, detector, source)  # a frame folder's own keypoints.json, if any
+    several = rig is not None or len(sources) > 1  # a rig's fit: no 2D keypoints
+    finder = None if several else keypoint_finder(keypoints, detector, source)  # a frame folder's own keypoints.json
     torch.set_num_threads(1)  # one fit at a time; the other core draws and serves
     server = start_server(host, port, "goatlab live")
-    camera = camera_device(source or "") is not None
     fitter = FrameFitter(goat_model, shape_prior=choice.prior)
     app = LiveApp(server, opener, fitter, window, playing=not paused, keypoints=finder, herd=herd,
                   drop_frames=not every_frame, sensor_fps=None if camera else fps, loop=not once,

@@ -98,7 +98,7 @@ class LivePanel:
         seams = app.seams
         loop = (f" · pass {app.passes}, where it starts again: {seams['recovered']} recovered, {seams['cold']} cold"
                 if app.passes > 1 else "")  # fmt: skip
-        self.quality.content = (
+        self.quality.content = self.views_text(fit) + (
             f"**Quality: {flag}**" + (f" ({reasons})" if reasons else "") + "  \n"
             f"chamfer {fit.metrics['chamfer']:.1f} mm · {start} · "
             f"{fit.timings_s['total']:.3f} s  \n{fit_rate} (last {len(done)}; fit time alone "
@@ -106,6 +106,18 @@ class LivePanel:
             f"{app.outcomes} frames ({app.starts['tracked']} tracked, {app.starts['recovered']} recovered, "
             f"{app.starts['cold']} cold), {len(app.fits)} in the median{loop}"
         )
+
+    def views_text(self, fit: RGBDFit) -> str:
+        """A rig's fit: the cameras it used, those missing and why, and how often each was missing
+        since the last (re)start (empty for one camera's fit)."""
+        if fit.rig is None:
+            return ""
+        missing = fit.rig["missing"]
+        now = "; ".join(f"**{cam} missing** ({why})" for cam, why in missing.items()) or "none missing"
+        counts = self.app.missing
+        so_far = ", ".join(f"{cam} missing from {n} of {self.app.rig_fits}" for cam, n in counts.items() if n)
+        return (f"**Cameras:** {', '.join(fit.rig['cameras'])}; {now}  \n"
+                + (f"{so_far} fits  \n" if so_far else ""))
 
     def show_measurements(self, name: str, fit: RGBDFit) -> None:
         """The measurements table: this frame's, the running median's, the one shape's."""

@@ -1,6 +1,9 @@
 """What the live app draws: the frame's points (cropped round the last fit), the fitted goat coloured
 by its quality with its six measurements, on the floor the fit found (the scene turned from the
-camera's axes to +Z up), and the browsers' cameras aimed at the first goat."""
+camera's axes to +Z up), and the browsers' cameras aimed at the first goat. A rig's capture
+(:class:`goatlab.capture.rig_frames.RigFrame`) is drawn in the rig's world frame (floor z = 0): each
+camera's frustum and its points in its own colour (:data:`VIEW_COLORS`), a camera missing from the
+capture without points."""
 
 from __future__ import annotations
 
@@ -12,6 +15,7 @@ import viser
 import viser.transforms as vtf
 
 from goatlab.capture.frames import RGBDFrame
+from goatlab.capture.rig_frames import RigFrame
 from goatlab.fit.result import RGBDFit
 from goatlab.measure.overlay import measurement_segments
 from goatlab.ui.common import look_at_box
@@ -26,6 +30,8 @@ CROP_MARGIN = 0.15  # metres: "around the goat" keeps the points this close to t
 MESH_OPACITY = 0.45
 QUALITY_COLORS = {"good": (60, 150, 230), "poor": (245, 150, 0), "failed": (220, 40, 40)}
 VIEW_DIRECTION = (-1.0, 0.4, 0.6)  # floor frame: from the camera's side, left of it and above
+VIEW_COLORS = ((230, 90, 60), (60, 180, 90), (150, 90, 220), (230, 190, 40), (40, 170, 210), (220, 80, 170))
+FRUSTUM_SCALE = 0.2  # metres: a rig camera's frustum drawn this deep
 # The camera's axes (x right, y down, z forward) turned to +Z up, +X forward: the view before the
 # first fit has found the floor.
 _UPRIGHT = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -52,7 +58,9 @@ class LiveScene:
         self.view_box: tuple[np.ndarray, np.ndarray] | None = None  # the first goat's box, floor frame
         self.crop_box: tuple[np.ndarray, np.ndarray] | None = None  # the last goat's box, floor frame
         self._to_floor = np.eye(4)  # camera -> floor frame (4, 4), the last fit's floor
-        self.frame: RGBDFrame | None = None  # the frame shown
+        self.frame: RGBDFrame | RigFrame | None = None  # the frame shown
+        self.world = False  # drawn in a rig's world frame (a rig's capture shown)
+        self.viewpoint = np.zeros(3)  # where the measurements' labels face: the camera (a rig's first), scene frame
         scene = app.server.scene
         scene.set_up_direction("+z")
         self.camera_frame = scene.add_frame("/camera", show_axes=False, wxyz=vtf.SO3.from_matrix(_UPRIGHT).wxyz)
@@ -67,22 +75,56 @@ class LiveScene:
         if self.view_box is not None:
             look_at_box(client.camera, *self.view_box, direction=VIEW_DIRECTION)
 
-    def show_points(self, frame: RGBDFrame) -> None:
-        """The frame's points, only those round the last goat while the panel asks so."""
+    def show_points(self, frame: RGBDFrame | RigFrame) -> None:
+        """The frame's points (a rig's: each view's), only those round the last goat while the panel asks so."""
         self.frame = frame
+        if isinstance(frame, RigFrame):
+            self._show_views(frame)
+            return
         points, colors = frame_points(frame)
-        if self.app.gui.crop.value and self.crop_box is not None:
-            lo, hi = self.crop_box
-            floor = points @ self._to_floor[:3, :3].T + self._to_floor[:3, 3]
-            near = ((floor >= lo - CROP_MARGIN) & (floor <= hi + CROP_MARGIN)).all(axis=1) & (floor[:, 2] > -0.05)
-            points, colors = points[near], colors[near]
-        self.app.server.scene.add_point_cloud("/camera/points/cloud", points, colors, point_size=POINT_SIZE,
+        near = self._near(points @ self._to_floor[:3, :3].T + self._to_floor[:3, 3])
+        self.app.server.scene.add_point_cloud("/camera/points/cloud", points[near], colors[near], point_size=POINT_SIZE,
                                               point_shape="circle")  # fmt: skip
+
+    def _near(self, floor: np.ndarray) -> np.ndarray:
+        """(P,) bool: which points (P, 3) float, floor frame, metres, to draw (all, or those round the
+        last goat while the panel asks so)."""
+        if not self.app.gui.crop.value or self.crop_box is None:
+            return np.ones(len(floor), bool)
+        lo, hi = self.crop_box
+        return ((floor >= lo - CROP_MARGIN) & (floor <= hi + CROP_MARGIN)).all(axis=1) & (floor[:, 2] > -0.05)
+
+    def _show_views(self, frame: RigFrame) -> None:
+        """A rig's capture in its world frame: each camera's frustum (once) and its points in its colour."""
+        scene = self.app.server.scene
+        with self.app.server.atomic():
+            if not self.world:  # the first capture: the scene turned to the rig's world, the cameras drawn
+                self.world, self._to_floor = True, np.eye(4)
+                self.camera_frame.wxyz, self.camera_frame.position = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+                self.viewpoint = next(iter(frame.cameras.values())).camera_to_world[:3, 3].copy()
+                for i, (name, cam) in enumerate(frame.cameras.items()):
+                    k = cam.intrinsics
+                    scene.add_camera_frustum(f"/camera/views/{name}", fov=float(2 * np.arctan(k.height / (2 * k.fy))),
+                                             aspect=k.width / k.height, scale=FRUSTUM_SCALE,
+                                             color=VIEW_COLORS[i % len(VIEW_COLORS)],
+                                             wxyz=vtf.SO3.from_matrix(cam.camera_to_world[:3, :3]).wxyz,
+                                             position=tuple(cam.camera_to_world[:3, 3]))  # fmt: skip
+            for i, (name, cam) in enumerate(frame.cameras.items()):
+                node = f"/camera/points/{name}"
+                if name not in frame.frames:
+                    scene.remove_by_name(node)
+                    continue
+                points, _ = frame_points(frame.frames[name])
+                world = points @ cam.camera_to_world[:3, :3].T + cam.camera_to_world[:3, 3]
+                world = world[self._near(world)].astype(np.float32)
+                colors = np.tile(np.array(VIEW_COLORS[i % len(VIEW_COLORS)], np.uint8), (len(world), 1))
+                scene.add_point_cloud(node, world, colors, point_size=POINT_SIZE, point_shape="circle")
 
     def _place_floor(self, fit: RGBDFit) -> None:
         """Turn the scene so the fit's floor is z = 0 and +Z up; aim the browsers at the first goat."""
         server = self.app.server
-        to_floor = self._to_floor = fit.ground.camera_to_floor()
+        # a rig's fit is in its world frame already (floor z = 0)
+        to_floor = self._to_floor = np.eye(4) if fit.rig is not None else fit.ground.camera_to_floor()
         self.camera_frame.wxyz = vtf.SO3.from_matrix(to_floor[:3, :3]).wxyz
         self.camera_frame.position = tuple(to_floor[:3, 3])
         goat = fit.posed_vertices @ to_floor[:3, :3].T + to_floor[:3, 3]
@@ -105,9 +147,9 @@ class LiveScene:
                                   color=QUALITY_COLORS[fit.quality["flag"]], opacity=MESH_OPACITY, cast_shadow=False,
                                   receive_shadow=False)  # fmt: skip
             values = fit.measurements.as_dict()
-            ground = fit.ground  # labels on the side the camera (the origin) sees
+            ground = fit.ground  # labels on the side the camera (a rig's first) sees
             segments = measurement_segments(self.app.fitter.model.data, fit.posed_vertices, ground.normal,
-                                            ground.offset, viewpoint=np.zeros(3))  # fmt: skip
+                                            ground.offset, viewpoint=self.viewpoint)  # fmt: skip
             draw_measurements(scene, "/camera/measures", segments, values)
 
     def clear_fit(self) -> None:

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import threading
 import warnings
-from collections.abc import Callable, Iterator, Sized
+from collections.abc import Callable, Iterator, Sequence, Sized
 from pathlib import Path
 
+from goatlab.capture.live_rig import open_live_rig
 from goatlab.capture.recording import RecordingWarning
+from goatlab.capture.rig_sources import open_rig_source
 from goatlab.capture.sources import SYNTHETIC, FrameSource, NamedFrame, camera_device, open_source
 from goatlab.io.errors import GoatlabInputError
 from goatlab.model import ModelData
@@ -48,10 +50,33 @@ def source_opener(source: str | None, model: ModelData, frames: int, seed: int) 
     return lambda: open_source(source, model, frames, seed)
 
 
-def check_source(spec: str) -> None:
-    """Open a recording or frame folders and read their first and last frames: the live view plays
-    a source over and over, so one that is cut short (its recording's end damaged) or whose frames
-    do not read (8-bit depth, ...) is refused before it starts.
+def rig_opener(sources: Sequence[str], rig: Path | None) -> Callable[[], FrameSource]:
+    """A function opening several cameras' sources as the rig's captures (again at each restart):
+    recordings or frame folders matched by :func:`goatlab.capture.rig_sources.open_rig_source`
+    (played over and over), or live Azure Kinects (``kinect:N`` each) matched as they arrive
+    (:func:`goatlab.capture.live_rig.open_live_rig`). What a fit would be misaligned by is refused
+    here, before serving: a camera not in the rig, intrinsics not the rig's (the first and last
+    captures read; a live rig's first), a sync fault, unsynchronised or foreign devices.
+
+    Raises:
+        GoatlabInputError: several sources without a rig, and the refusals above (one line each).
+    """
+    if rig is None:
+        raise GoatlabInputError(f"{len(sources)} sources ({', '.join(sources)}): several cameras need the rig "
+                                "that took them (--rig rig.json, or a dataset's cameras.json)")  # fmt: skip
+    if any(camera_device(s) is not None for s in sources):
+        with open_live_rig(sources, rig) as live:  # the devices, their sync and serials; the first capture's intrinsics
+            _ = next(iter(live)).frame
+        return lambda: open_live_rig(sources, rig)
+    check_source(lambda: open_rig_source(sources, rig))
+    return lambda: open_rig_source(sources, rig)
+
+
+def check_source(spec: str | Callable[[], FrameSource]) -> None:
+    """Open a recording or frame folders (a path, or a function opening them) and read their first
+    and last frames: the live view plays a source over and over, so one that is cut short (its
+    recording's end damaged) or whose frames do not read (8-bit depth, intrinsics not the rig's, ...)
+    is refused before it starts.
 
     Raises:
         GoatlabInputError: the source's own message, naming the file.
@@ -59,7 +84,7 @@ def check_source(spec: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error", RecordingWarning)
         try:
-            with open_source(spec) as opened:
+            with (spec() if callable(spec) else open_source(spec)) as opened:
                 if isinstance(opened, Sized) and hasattr(opened, "frame"):
                     for index in {0, len(opened) - 1}:
                         _ = opened.frame(index).frame

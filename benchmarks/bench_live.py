@@ -24,11 +24,18 @@ first), each for ``--app-seconds`` at ``--fps`` (30) as a sensor streams them, a
 frames it fitted (tracked, recovered, cold; the seams' recoveries) and dropped, and its rate beside
 the tracker's alone on the same walk (every frame in turn, nothing else running).
 
+With ``--rig``, a two-camera synthetic walk (``--rig-frames`` captures of one doe walking under a side +
+overhead rig, :func:`goatlab.synth.rig_views.rig_cases`, written as one ``.mkv`` per camera and
+``rig.json``, the overhead camera dropping every tenth capture) is fitted by the tracker alone (every
+capture in turn, read from the recordings) and played by the live app as ``goatlab ui live side.mkv
+overhead.mkv --rig rig.json`` plays it (looped, at ``--fps``), its fits/s beside the tracker's.
+
 Last, the cold one-frame command's wall time (``bench_cold.py``'s first section, ``--cold-repeats``
 fresh processes).
 
 Run:
     .venv/bin/python benchmarks/bench_live.py [--walks 4] [--cold-every 10] [--no-app] [--cold-repeats 3]
+    .venv/bin/python benchmarks/bench_live.py --rig --rig-only   # the two-camera rows alone
 """
 
 from __future__ import annotations
@@ -206,6 +213,35 @@ def live_app(fitter: FrameFitter, label: str, opener, fps: float, seconds: float
         server.stop()
 
 
+def rig_walk(model: GoatModel, frames: int, folder: Path) -> tuple[list[str], Path, list[Truth]]:
+    """A doe walking under a side + overhead rig: one recording per camera (the overhead camera dropping
+    every tenth capture) and rig.json in ``folder``; returns the recordings, the rig and each capture's truth."""
+    from goatlab.synth.rig_views import rig_cases, write_rig_recordings
+
+    rng = np.random.default_rng(3)
+    cases = list(rig_cases(model.data, sample_herd(1, rng, model.data), ["walking"], frames, rng, "side+overhead"))
+    top = [n for n in cases[0].frame.cameras if n != next(iter(cases[0].frame.cameras))][0]
+    paths = write_rig_recordings(folder, cases, drop={top: set(range(5, frames, 10))})
+    return [str(p) for p in paths], folder / "rig.json", [Truth(c.gt_measurements.as_dict(), c.gt_mesh) for c in cases]
+
+
+def rig_rows(model: GoatModel, fitter: FrameFitter, frames: int, fps: float, seconds: float) -> None:
+    """The two-camera rows: the tracker alone on the rig's recordings, then the live app playing them."""
+    import tempfile
+
+    from goatlab.capture.rig_sources import open_rig_source
+    from goatlab.ui.live_source import rig_opener
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths, rig, truths = rig_walk(model, frames, Path(tmp))
+        with open_rig_source(paths, rig) as source:
+            walk = [(n.name, n.frame, t) for n, t in zip(source, truths)]
+        missing = sum(len(f.missing) > 0 for _, f, _ in walk)
+        report(f"two-camera walk (side + overhead, {frames} captures, {missing} without the overhead camera), "
+               "tracker alone", [run_walk(fitter, walk, 0)])  # fmt: skip
+        live_app(fitter, "the two-camera walk's recordings with --rig, looped", rig_opener(paths, rig), fps, seconds)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--walks", type=int, default=4, help="synthetic 30-frame walks (two per doe: side, oblique)")
@@ -217,11 +253,18 @@ def main() -> None:
     ap.add_argument("--walk", type=Path, default=WALK, help="the walk the live app plays (default: the shipped one)")
     ap.add_argument("--no-app", action="store_true", help="leave out the live app's dropped frames")
     ap.add_argument("--cold-repeats", type=int, default=3, help="runs of the cold one-frame command (0: none)")
+    ap.add_argument("--rig", action="store_true", help="also the two-camera rows (a side + overhead rig's recordings)")
+    ap.add_argument("--rig-frames", type=int, default=30, help="captures of the two-camera walk")
+    ap.add_argument("--rig-only", action="store_true", help="only the two-camera rows")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as the live app: one fit at a time, the other core draws and serves
     print(machine_line())
     model = GoatModel.load()
     fitter = FrameFitter(model)
+    if args.rig or args.rig_only:
+        rig_rows(model, fitter, args.rig_frames, args.fps, args.app_seconds)
+        if args.rig_only:
+            return
     sample = sample_walk()
     report("sample walk (sample_data/sequence)", [run_walk(fitter, sample, max(1, args.cold_every // 3) if args.cold_every else 0)])
     walks = synthetic_walks(model, args.walks, args.frames, args.seed)

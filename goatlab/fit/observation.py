@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from goatlab.capture.cameras import Intrinsics
 from goatlab.capture.frames import RGBDFrame
@@ -77,11 +76,11 @@ def maybe_goat(mask: np.ndarray, depth: np.ndarray) -> np.ndarray:
 
 def observation(
     frame: RGBDFrame, mask: np.ndarray, ground: GroundPlane, keypoints: Keypoints2D | None = None,
-    xyz: np.ndarray | None = None,
+    xyz: np.ndarray | None = None, depth: np.ndarray | None = None,
 ) -> Observation:
     """The goat's points and normals from a frame and its goat mask (H, W); ``xyz`` (H, W, 3) is the
-    frame's back-projection when the caller has it."""
-    depth = frame.depth_m
+    frame's back-projection and ``depth`` its ``depth_m`` when the caller has them."""
+    depth = frame.depth_m if depth is None else depth
     rows, cols = np.nonzero(mask & np.isfinite(depth))
     if xyz is None:
         xyz = frame.intrinsics.unproject(np.nan_to_num(depth, nan=0.0))
@@ -133,9 +132,11 @@ def observe_tracked(frame: RGBDFrame, last: RGBDFit, keypoints: Keypoints2D | No
     frame, keypoints = tracking_window(frame, surface, keypoints)
     k = frame.intrinsics
     h, w = frame.depth.shape
-    size = 2 * TRACK_MARGIN_PX + 1
-    znear = ndimage.minimum_filter(zbuffer(k, surface, (h, w)), size=size)
-    zfar = ndimage.maximum_filter(zbuffer(k, surface, (h, w), far=True), size=size)
+    # cv2's erosion and dilation by a square are the same minimum and maximum filters as scipy's, in
+    # a tenth of the time (float32 holds the z-buffers' depths and infinities exactly enough)
+    square = np.ones((2 * TRACK_MARGIN_PX + 1,) * 2, np.uint8)
+    znear = cv2.erode(zbuffer(k, surface, (h, w)).astype(np.float32), square, borderType=cv2.BORDER_REPLICATE)
+    zfar = cv2.dilate(zbuffer(k, surface, (h, w), far=True).astype(np.float32), square, borderType=cv2.BORDER_REPLICATE)
     depth = frame.depth_m
     xyz = k.unproject(np.nan_to_num(depth, nan=0.0))
     with np.errstate(invalid="ignore"):
@@ -143,7 +144,7 @@ def observe_tracked(frame: RGBDFrame, last: RGBDFit, keypoints: Keypoints2D | No
         mask &= last.ground.height(xyz) > 0.02
     # cv2's opening: a tenth of scipy's time (2 ms) for the same 3 x 3 cross
     mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, OPEN_CROSS).astype(bool)
-    return observation(frame, mask, last.ground, keypoints, xyz)
+    return observation(frame, mask, last.ground, keypoints, xyz, depth)
 
 
 WINDOW_MARGIN_PX = 48  # the tracking window reaches this far past the last fit's outline

@@ -26,7 +26,7 @@ from goatlab.fit.frame_terms import FrameTerms, subset_forward
 from goatlab.fit.gauss_newton import run_gauss_newton
 from goatlab.fit.losses import vertex_normals
 from goatlab.fit.optimise import Callback, FitParams, StageLog, run_stage
-from goatlab.fit.placement import recognise_setup, rig_camera_poses
+from goatlab.fit.placement import out_of_step, recognise_setup, rig_camera_poses
 from goatlab.fit.quality import FRAME_BANDS, grade
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rig_observation import AnyObservation, RigFrame, RigObservation, observe_frame, observe_near
@@ -158,6 +158,7 @@ class FrameFitter:
         if self.detail:
             _ = self.goat.detail_dirs, self.track_goat.detail_dirs
         self._dm: np.ndarray | None = None  # the measurement Jacobian (a cache: the same for every frame)
+        self.shape_space = model.data.shape_space_id()  # hashed once: 12 ms a fit, a tenth of a tracked frame's
 
     def fit(self, obs: AnyObservation, callback: Callback | None = None, quick: bool = False) -> RGBDFit:
         """Cold fit: placed from the heading :meth:`place` picks, then the pose and shape stages (a
@@ -361,7 +362,8 @@ class FrameFitter:
                    "poses": {p.name: p.summary() for p in poses}}  # fmt: skip
             if quick:
                 normals = vertex_normals(out.vertices[0], self.model.faces).double().numpy()
-                metrics = rig_quick_metrics(views, posed, normals, terms.tree)
+                trees = [view.tree for view in terms.views]
+                metrics = rig_quick_metrics([(*v, t) for v, t in zip(views, trees)], posed, normals)
             else:
                 both = rig_frame_metrics(views, obs.points, posed, self.model.data.f)
                 metrics, rig["views"] = both.metrics, both.views
@@ -375,11 +377,15 @@ class FrameFitter:
                   if quick or not frames else self.shape_uncertainty(frames, metrics["chamfer"],
                                               uncertainty.rig_model_error(rig["setup"]) if rig else None))  # fmt: skip
         timings["metrics"] = time.perf_counter() - t1
+        quality = grade(metrics, FRAME_BANDS)
+        if rig is not None and out_of_step(rig):
+            quality = {"flag": "failed" if quality["flag"] == "failed" else "poor",
+                       "reasons": quality["reasons"] + out_of_step(rig)}  # fmt: skip
         timings["total"] = time.perf_counter() - t0
         return RGBDFit(params=params, posed_vertices=posed, rest_vertices=rest_v, faces=np.asarray(self.model.data.f),
-                       stages=logs, metrics=metrics, quality=grade(metrics, FRAME_BANDS), timings_s=timings,
+                       stages=logs, metrics=metrics, quality=quality, timings_s=timings,
                        measurements=measurements, std=unsure.std, ground=obs.ground, centroid=obs.points.mean(axis=0),
-                       shape_prior=self.model.shape_prior.name, shape_space=self.model.data.shape_space_id(),
+                       shape_prior=self.model.shape_prior.name, shape_space=self.shape_space,
                        shape_cov=unsure.shape_cov, rig=rig)  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:

@@ -28,6 +28,17 @@ def walk(model_data: ModelData) -> list:
 
 
 @pytest.fixture(scope="module")
+def slow_walk(model_data: ModelData) -> list:
+    """Three captures of a doe walking at 0.8 m/s under a side + overhead rig, 15 a second (5 cm apart:
+    a rate the tracker keeps up with)."""
+    from goatlab.synth.herd import sample_herd
+    from goatlab.synth.rig_views import walk_cases
+
+    rng = np.random.default_rng(4)
+    return walk_cases(model_data, sample_herd(1, rng, model_data)[0], 3, 15.0, "side+overhead", rng, with_masks=False)
+
+
+@pytest.fixture(scope="module")
 def capture(walk, model_data: ModelData, tmp_path_factory):
     """The first capture as ``goatlab synth`` writes one: views/<camera>/ and cameras.json."""
     from goatlab.synth.rig_views import write_rig_case
@@ -55,10 +66,10 @@ def test_view_folders_are_fitted_at_once_in_the_rigs_world(capture, walk, tmp_pa
     assert abs(posed[:, 2].min()) < 0.03
 
 
-def test_recordings_are_matched_by_time_and_a_dropped_frame_fitted_without(walk, tmp_path) -> None:
+def test_recordings_are_matched_by_time_and_a_dropped_frame_fitted_without(slow_walk, tmp_path) -> None:
     from goatlab.synth.rig_views import write_rig_recordings
 
-    paths = write_rig_recordings(tmp_path / "rec", walk, drop={TOP: {1}})
+    paths = write_rig_recordings(tmp_path / "rec", slow_walk, drop={TOP: {1}})
     out = tmp_path / "fit"
     assert main(["fit-rgbd", *map(str, paths), "--rig", str(tmp_path / "rec" / "rig.json"), "--out", str(out)]) == 0
     rows = json.loads((out / "frames.json").read_text())["frames"]

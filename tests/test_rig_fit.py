@@ -131,3 +131,19 @@ def test_a_view_from_another_moment_is_graded_poor_not_silently_fitted(walk, mod
     fit = FrameFitter(GoatModel(model_data)).fit(observe_rig(mixed))
     assert fit.quality["flag"] != "good"
     assert any("out of sync" in r for r in fit.quality["reasons"])
+
+
+def test_a_camera_dropping_out_and_back_is_tracked_through(slow_walk, model_data: ModelData) -> None:
+    """A capture without the overhead camera, and the next with it again, are tracked, not re-placed:
+    the start moves by each camera's own points (the centroid of all points jumps when a camera drops)."""
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.model import GoatModel
+
+    fitter = FrameFitter(GoatModel(model_data))
+    first = fitter.next_fit(slow_walk[0].frame, None, np.inf)
+    side_only = slow_walk[1].frame
+    side_only = RigFrame({SIDE: side_only.frames[SIDE]}, side_only.cameras, {TOP: "dropped"})
+    dropped = fitter.next_fit(side_only, first.fit, first.fit.metrics["chamfer"])
+    back = fitter.next_fit(slow_walk[2].frame, dropped.fit, first.fit.metrics["chamfer"], before=first.fit)
+    assert (first.start, dropped.start, back.start) == ("cold", "tracked", "tracked")
+    assert dropped.fit.rig["cameras"] == [SIDE] and back.fit.rig["cameras"] == [SIDE, TOP]

@@ -80,6 +80,8 @@ class RGBDFit(ModelFit):
     # placement.RIG_SETUPS its cameras make (None: none), "poses": camera -> its pose about the fitted goat
     # (placement.RigCameraPose.summary), "views": camera -> its own metrics (full metrics only)}; None: one camera.
     rig: dict | None = None
+    # A rig's fit: camera name -> the mean of its view's goat points (world); None: one camera.
+    view_centroids: dict[str, np.ndarray] | None = None
 
     def extra_quality(self) -> dict:
         """The floor; one camera's pose recovered from it, and the placement benchmark's warnings

@@ -386,7 +386,8 @@ class FrameFitter:
                        stages=logs, metrics=metrics, quality=quality, timings_s=timings,
                        measurements=measurements, std=unsure.std, ground=obs.ground, centroid=obs.points.mean(axis=0),
                        shape_prior=self.model.shape_prior.name, shape_space=self.shape_space,
-                       shape_cov=unsure.shape_cov, rig=rig)  # fmt: skip
+                       shape_cov=unsure.shape_cov, rig=rig,
+                       view_centroids=obs.centroids() if isinstance(obs, RigObservation) else None)  # fmt: skip
 
     def measurement_jacobian(self) -> np.ndarray:
         """(6, K + 1) d measurement (mm) / d (betas, log scale) at the mean goat

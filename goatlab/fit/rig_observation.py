@@ -100,6 +100,13 @@ class RigObservation:
     def names(self) -> list[str]:
         return [v.name for v in self.views]
 
+    def centroids(self) -> dict[str, np.ndarray]:
+        """Camera name -> the mean (3,) of its view's goat points in the world: a tracking step's
+        start moves by how far each camera's own centroid moved (a camera dropping out or coming back
+        shifts the centroid of all the points without the goat moving)."""
+        return {v.name: v.obs.points.mean(axis=0) @ v.camera.camera_to_world[:3, :3].T + v.camera.center
+                for v in self.views}  # fmt: skip
+
 
 def rig_observation(views: list[CameraView], missing: dict[str, str]) -> RigObservation:
     """Gather views into a :class:`RigObservation` (the floor from the rig).

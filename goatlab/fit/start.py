@@ -15,7 +15,7 @@ from torch import Tensor
 from goatlab import tolerances as tol
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.result import RGBDFit
-from goatlab.fit.rig_observation import AnyObservation
+from goatlab.fit.rig_observation import AnyObservation, RigObservation
 from goatlab.fit.rigid import Similarity
 from goatlab.fit.subset import SubsetGoat
 from goatlab.model.goat_model import GoatModel
@@ -110,13 +110,19 @@ MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a trackin
 
 def warm_start(init: RGBDFit | FitParams, obs: AnyObservation, before: RGBDFit | None = None) -> FitParams:
     """A copy of the parameters to start a tracking step from: a last fit's, translated by how far the
-    goat's points moved since its frame, and, given the fit ``before`` it, its joints turned on by
+    goat's points moved since its frame (a rig's: by how far each camera's own points moved, over the
+    cameras both frames have), and, given the fit ``before`` it, its joints turned on by
     :data:`MOTION_CARRY` of the change between the two (a walking goat's legs swing on); given
     parameters as they are."""
     if isinstance(init, FitParams):
         return init.copy()
     params = init.params.copy()
     shift = obs.points.mean(axis=0) - init.centroid
+    if isinstance(obs, RigObservation) and init.view_centroids:
+        now = obs.centroids()
+        shared = [n for n in now if n in init.view_centroids]
+        if shared:  # each camera's own points: a camera dropping out or back does not move the goat
+            shift = np.mean([now[n] - init.view_centroids[n] for n in shared], axis=0)
     params.transl += torch.as_tensor(shift, dtype=params.transl.dtype)
     if before is not None and MOTION_CARRY:
         params.pose += MOTION_CARRY * (init.params.pose - before.params.pose)

@@ -18,7 +18,6 @@ floor is not where the rig puts it (moved since calibration, or another rig's fi
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -209,8 +208,3 @@ def observe_near(frame: RGBDFrame | RigFrame, last: RGBDFit, keypoints: Keypoint
     """The goat found near the last fit: :func:`goatlab.fit.observation.observe_tracked`, or
     :func:`observe_rig_tracked` for a rig's capture."""
     return observe_rig_tracked(frame, last) if isinstance(frame, RigFrame) else observe_tracked(frame, last, keypoints)
-
-
-def cameras_by_name(cameras: list[Camera] | Mapping[str, Camera]) -> dict[str, Camera]:
-    """Camera name -> camera, in the given order."""
-    return dict(cameras) if isinstance(cameras, Mapping) else {c.name: c for c in cameras}

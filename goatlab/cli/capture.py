@@ -116,6 +116,8 @@ def cmd_fuse(args: argparse.Namespace) -> None:
 
     if args.window < 1:
         raise GoatlabInputError(f"--window must be at least 1 (captures fused into one scan), got {args.window}")
+    if args.stride < 1:
+        raise GoatlabInputError(f"--stride must be at least 1 (every capture fused), got {args.stride}")
     paths = _recording_paths(args.recordings)
     rig = read_rig(args.rig)
     out = check_output_folder(args.out)
@@ -133,7 +135,8 @@ def cmd_fuse(args: argparse.Namespace) -> None:
     print(f"{len(res.sync.captures)} synchronised captures: {len(res.written)} scans written, "
           f"{len(res.skipped)} already done, {res.empty} without a goat; dataset {out}")  # fmt: skip
     if args.window > 1:
-        print(f"{len(summary['windows'])} windows of {args.window} captures fused through the goat model "
+        every = f" (stride {args.stride})" if args.stride > 1 else ""
+        print(f"{len(summary['windows'])} windows of {args.window} captures{every} fused through the goat model "
               f"(<pass>/window_<first>-<last>/scan.ply)")  # fmt: skip
 
 
@@ -141,11 +144,13 @@ def _fuse_windows(out: Path, args: argparse.Namespace) -> list[dict]:
     """The dataset's passes fused ``--window`` captures at a time (:mod:`goatlab.fit.window_dataset`)."""
     from goatlab.fit.rgbd import FrameFitter
     from goatlab.fit.window_dataset import dataset_windows, fuse_dataset_windows
+    from goatlab.fit.window_fusion import WindowConfig
     from goatlab.model import GoatModel
 
-    dataset_windows(out, args.window)  # refused before the model loads
+    dataset_windows(out, args.window, args.stride)  # refused before the model loads
     say = None if args.json else (lambda line: print(line, flush=True))
-    return fuse_dataset_windows(out, args.window, FrameFitter(GoatModel(model_data(args.model))), say=say)
+    fitter = FrameFitter(GoatModel(model_data(args.model)))
+    return fuse_dataset_windows(out, args.window, fitter, WindowConfig(stride=args.stride), say=say)
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -188,6 +193,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--window", type=int, default=1, metavar="N",
                    help="also fuse N consecutive captures of a pass into one scan through the fitted goat model "
                         "(<pass>/window_<first>-<last>/; default 1: each capture alone)")
+    p.add_argument("--stride", type=int, default=1, metavar="S",
+                   help="with --window: fuse every S-th capture of a window spanning (N-1)*S+1, the ones between "
+                        "fitted (tracked) but not fused; the goat shows more of herself (default 1)")
     p.add_argument("--model", help="model .npz for --window (default: the shipped one)")
     p.add_argument("--sync-tolerance-ms", type=float, default=5.0, help="frames of one capture lie this close (ms)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")

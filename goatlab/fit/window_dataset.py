@@ -3,7 +3,8 @@
 The dataset is what :func:`goatlab.capture.fuse_recordings.fuse_recordings` writes
 (``OUT/<pass>/<capture>/views/<camera>/`` with the goat's masks, ``cameras.json``, ``index.json``).
 Each pass (one goat's walk past the rig) is cut into consecutive windows of N captures with a goat
-(a last run of fewer than N is left out); each window goes through
+(a last run of fewer than N is left out; with ``--stride S`` a window spans (N - 1) S + 1
+captures, all fitted, every S-th fused); each window goes through
 :func:`goatlab.fit.window_fusion.fuse_window` and is written, as a frame of the dataset layout, to
 ``OUT/<pass>/window_<first>-<last>/``:
 
@@ -11,7 +12,7 @@ Each pass (one goat's walk past the rig) is cut into consecutive windows of N ca
 - ``canonical.ply``: the same surface in the canonical pose (the fit's rest shape, model frame);
 - ``cameras.json``: the reference capture's cameras;
 - ``window.json`` (``goatlab.window/1``): the captures, the reference, each capture's fit quality
-  (flag, chamfer mm, cold or tracked), seconds.
+  (flag, chamfer mm, cold or tracked, refined, fused, its alignment to the reference), seconds.
 
 ``index.json`` gains ``windows``: per window its path, captures, reference and fit quality. A
 window's folder is written under a hidden name and renamed when complete, so a second run skips it.
@@ -38,25 +39,31 @@ WINDOW_FORMAT = "goatlab.window/1"
 _TMP = ".partial-"
 
 
-def dataset_windows(root: Path, window: int) -> dict[str, list[list[str]]]:
-    """Pass -> its windows, each ``window`` consecutive capture paths (``pass/capture``) from ``index.json``.
+def dataset_windows(root: Path, window: int, stride: int = 1) -> dict[str, list[list[str]]]:
+    """Pass -> its windows from ``index.json``, each the consecutive capture paths (``pass/capture``)
+    that ``window`` captures every ``stride``-th span: ``(window - 1) * stride + 1`` (all are fitted,
+    every ``stride``-th fused).
 
     Raises:
-        GoatlabInputError: no index, or ``window`` under 1 or longer than every pass.
+        GoatlabInputError: no index, ``window`` or ``stride`` under 1, or a window longer than every pass.
     """
+    if stride < 1:
+        raise GoatlabInputError(f"--stride must be at least 1 (every capture fused), got {stride}")
     index = read_json(root / "index.json")
     passes: dict[str, list[tuple[int, str]]] = {}
     for f in index.get("frames", []):
         passes.setdefault(f["goat"], []).append((int(f["index"]), f["path"]))
     longest = max((len(v) for v in passes.values()), default=0)
-    if window < 1 or window > longest:
+    span = (window - 1) * stride + 1
+    if window < 1 or span > longest:
         where = f"the longest pass holds {longest}" if longest else "the dataset holds none"
-        raise GoatlabInputError(f"--window {window}: a window is 1 to as many captures with a goat as a pass "
+        spans = f" (stride {stride}: {span} captures)" if stride > 1 and window >= 1 else ""
+        raise GoatlabInputError(f"--window {window}{spans}: a window is 1 to as many captures with a goat as a pass "
                                 f"holds, and {where} ({root / 'index.json'})")  # fmt: skip
     out = {}
     for name, caps in sorted(passes.items()):
         paths = [p for _, p in sorted(caps)]
-        out[name] = [paths[i : i + window] for i in range(0, len(paths) - window + 1, window)]
+        out[name] = [paths[i : i + span] for i in range(0, len(paths) - span + 1, span)]
     return out
 
 
@@ -71,7 +78,7 @@ def fuse_dataset_windows(
     root: str | Path, window: int, fitter: FrameFitter, cfg: WindowConfig = WindowConfig(),
     say: Callable[[str], None] | None = None,
 ) -> list[dict]:  # fmt: skip
-    """Fuse a dataset's passes ``window`` captures at a time (see the module docstring).
+    """Fuse a dataset's passes ``window`` captures at a time, every ``cfg.stride``-th (see the module docstring).
 
     Returns:
         Each window's index entry (``path``, ``captures``, ``reference``, ``fits``, ``seconds``), also
@@ -82,7 +89,7 @@ def fuse_dataset_windows(
     """
     root = Path(root)
     entries = []
-    for pass_name, windows in dataset_windows(root, window).items():
+    for pass_name, windows in dataset_windows(root, window, cfg.stride).items():
         for caps in windows:
             first, last = (c.split("/")[1].removeprefix("capture_") for c in (caps[0], caps[-1]))
             target = root / pass_name / f"window_{first}-{last}"
@@ -107,7 +114,7 @@ def fuse_dataset_windows(
             entries.append(entry)
             if say:
                 flags = ", ".join(f"{f['flag']} {f['chamfer_mm']:.1f} mm" for f in entry["fits"])
-                say(f"  {entry['path']}: {len(caps)} captures ({flags})")
+                say(f"  {entry['path']}: {sum(f['fused'] for f in entry['fits'])} of {len(caps)} captures fused ({flags})")
     index = read_json(root / "index.json")
     index["windows"] = [{k: e[k] for k in ("path", "captures", "reference", "fits", "seconds")} for e in entries]
     atomic_write_text(root / "index.json", json.dumps(index, indent=1) + "\n")

@@ -175,24 +175,23 @@ def rig_frame_metrics(
 def rig_quick_metrics(
     views: Sequence[tuple[str, DepthView, np.ndarray, cKDTree]], posed: np.ndarray, normals: np.ndarray,
 ) -> dict[str, float]:  # fmt: skip
-    """:func:`quick_frame_metrics` of a fit seen by several cameras (world frame): an even sample of
-    every view's points against the fitted vertices' tangent planes, and the vertices visible in each
-    view against that view's points (``views``: name, view in its camera frame, (4, 4) world ->
-    camera, and a KD-tree of the view's points in its camera frame)."""
+    """:func:`quick_frame_metrics` of a fit seen by several cameras (world frame), as
+    :func:`rig_frame_metrics` counts them: an even sample of every view's points against the fitted
+    vertices' tangent planes, and an even sample of the vertices visible in any view against the
+    nearest point of any view (``views``: name, view in its camera frame, (4, 4) world -> camera, and a
+    KD-tree of the view's points in its camera frame)."""
     share = max(1, QUICK_POINTS // len(views))
     posed_tree = cKDTree(posed, balanced_tree=False, compact_nodes=False)
-    s2m, m2s, seen = [], [], np.zeros(len(posed), bool)
-    for _, view, w2c, tree in views:
+    s2m, seen = [], np.zeros(len(posed), bool)
+    for _, view, w2c, _ in views:
         points = evenly(view.points, share) @ w2c[:3, :3] - w2c[:3, :3].T @ w2c[:3, 3]  # camera -> world
         _, nearest = posed_tree.query(points, workers=1)
         s2m.append(np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1)))
-        cam = _in_camera(w2c, posed)
-        vis = visible_vertices(view, cam, _in_camera(w2c, normals, False))
-        seen |= vis
-        if vis.any():
-            m2s.append(tree.query(evenly(cam[vis], share), workers=1)[0])
-    out = {"scan_to_mesh": float(np.concatenate(s2m).mean() * 1000),
-           "mesh_to_scan": float(np.concatenate(m2s).mean() * 1000) if m2s else float("inf")}  # fmt: skip
+        seen |= visible_vertices(view, _in_camera(w2c, posed), _in_camera(w2c, normals, False))
+    sample = evenly(posed[seen], QUICK_POINTS)
+    m2s = (np.min([tree.query(_in_camera(w2c, sample), workers=1)[0] for _, _, w2c, tree in views], axis=0)
+           if len(sample) else np.array([np.inf]))  # fmt: skip
+    out = {"scan_to_mesh": float(np.concatenate(s2m).mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}
     out["chamfer"] = 0.5 * (out["scan_to_mesh"] + out["mesh_to_scan"])
     out["visible_vertices"] = int(seen.sum())
     return out

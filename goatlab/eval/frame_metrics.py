@@ -188,7 +188,7 @@ def rig_quick_metrics(
         _, nearest = posed_tree.query(points, workers=1)
         s2m.append(np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1)))
         seen |= visible_vertices(view, _in_camera(w2c, posed), _in_camera(w2c, normals, False))
-    sample = evenly(posed[seen], QUICK_POINTS)
+    sample = evenly(posed[seen], share)
     m2s = (np.min([tree.query(_in_camera(w2c, sample), workers=1)[0] for _, _, w2c, tree in views], axis=0)
            if len(sample) else np.array([np.inf]))  # fmt: skip
     out = {"scan_to_mesh": float(np.concatenate(s2m).mean() * 1000), "mesh_to_scan": float(m2s.mean() * 1000)}

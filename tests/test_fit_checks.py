@@ -109,6 +109,15 @@ def test_demo_fits_and_draws(tmp_path, capsys) -> None:
     assert "body length" in out and "truth" in out and "quality" in out
     for name in ("fit_on_frame.png", "measured_goat.png", "fit/fit.json", "fit/rest.ply"):
         assert (tmp_path / "demo" / name).stat().st_size > 1000, name
+    # A clone's sample data: the same moment from the left and overhead cameras, fitted at once, sees
+    # the far side's widths that the left camera alone leaves to the prior.
+    from goatlab.samples import DEMO_FRAME
+
+    truth = json.loads((DEMO_FRAME / "truth.json").read_text())
+    one, two = (json.loads((tmp_path / "demo" / d / "fit.json").read_text()) for d in ("fit", "fit_two_cameras"))
+    assert "two cameras" in out and sorted(two["quality"]["rig"]["cameras"]) == ["left", "top"]
+    for key in ("chest_width", "hip_width", "chest_girth"):
+        assert abs(two["measurements"][key] - truth[key]) < abs(one["measurements"][key] - truth[key]), key
 
 
 def test_pictures_of_a_frame(tmp_path, capsys) -> None:

@@ -286,13 +286,45 @@ def cmd_demo(args: argparse.Namespace) -> None:
     truth = Measurements.from_json_dict(json.loads((DEMO_FRAME / "truth.json").read_text()), str(DEMO_FRAME))
     print(f"fit: quality {fit.quality['flag']}, chamfer {fit.metrics['chamfer']:.1f} mm, "
           f"{fit.timings_s['total']:.1f} s")  # fmt: skip
-    print(f"  {'measure (mm)':<22} {'fitted':>8} {'truth':>8} {'error':>7}")
+    rig_fit = _demo_two_cameras(model, out / "fit_two_cameras")
+    print(f"  {'measure (mm)':<22} {'fitted':>8} {'truth':>8} {'error':>7}"
+          + ("" if rig_fit is None else f" {'two cameras':>12} {'error':>7}"))  # fmt: skip
     for k in fit.std:
         got, want = getattr(fit.measurements, k), getattr(truth, k)
-        print(f"  {k.replace('_', ' '):<22} {got:8.1f} {want:8.1f} {got - want:+7.1f}")
+        line = f"  {k.replace('_', ' '):<22} {got:8.1f} {want:8.1f} {got - want:+7.1f}"
+        if rig_fit is not None:
+            both = getattr(rig_fit.measurements, k)
+            line += f" {both:12.1f} {both - want:+7.1f}"
+        print(line)
     pics = [fit_on_frame_picture(frame, fit.posed_vertices, fit.faces, out / "fit_on_frame.png", "goatlab fit"),
             measurement_picture(model.data, out / "measured_goat.png", fit.rest_vertices)]  # fmt: skip
     print(f"fit folder {out / 'fit'}; pictures: " + ", ".join(str(p) for p in pics))
+    if rig_fit is not None:
+        print(f"two cameras (the left one and the one overhead, fitted at once: goatlab fit-rgbd views/left views/top "
+              f"--rig cameras.json): {out / 'fit_two_cameras'}; the far side's widths and the girth come from the "
+              f"second camera instead of the shape prior")  # fmt: skip
+
+
+def _demo_two_cameras(model, out: Path):
+    """The demo's capture fitted from its left and overhead cameras at once (``fit-rgbd --rig``), when a
+    clone's sample data is at hand (an installed goatlab has only the one frame); the fit, or None."""
+    from goatlab.capture.rig_sources import open_rig_source
+    from goatlab.fit.fit_dir import FitSource
+    from goatlab.fit.rgbd import FrameFitter
+    from goatlab.fit.rig_observation import observe_rig
+    from goatlab.samples import DEMO_SOURCE, sample_data_dir
+
+    root = sample_data_dir()
+    capture = None if root is None else root / "synth" / Path(DEMO_SOURCE).parents[1]
+    if capture is None or not (capture / "cameras.json").is_file() or not (capture / "views" / "top").is_dir():
+        return None
+    views = [capture / "views" / "left", capture / "views" / "top"]
+    print("... and the same moment from two cameras, the left one and the one overhead ...")
+    with open_rig_source(views, capture / "cameras.json") as source:
+        frame = source.frame(0).frame
+    fit = FrameFitter(model).fit(observe_rig(frame))
+    fit.write(out, FitSource(" + ".join(map(str, views)), "goat_000", "standing_00"))
+    return fit
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

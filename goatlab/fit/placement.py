@@ -97,16 +97,23 @@ def placement_warnings(pose: CameraPose) -> list[str]:
     (over :data:`POOR_FACTOR` times the recommended placement's), with the better mount; none when
     the placement is the recommended one or as good."""
     name = pose.placement()
-    here, best = PLACEMENT_MAE_MM[name], PLACEMENT_MAE_MM[RECOMMENDED]
-    poor = [k for k in here if here[k] > POOR_FACTOR * best[k]]
-    if name == RECOMMENDED or not poor:
+    figures = poor_figures(PLACEMENT_MAE_MM[name], PLACEMENT_MAE_MM[RECOMMENDED])
+    if name == RECOMMENDED or figures is None:
         return []
     where = (f"camera {pose.height_m:.1f} m high, {pose.down_deg:.0f} deg down, {pose.distance_m:.1f} m away, "
              f"{pose.azimuth_deg:+.0f} deg off side-on ({name.replace('_', ' ')})")  # fmt: skip
-    figures = ", ".join(f"{k.replace('_', ' ')} +-{here[k]:.0f} mm (+-{best[k]:.0f})" for k in poor)
     line = (f"{where}: the placement benchmark gives {figures} from here, against a camera side-on at 2 m, "
             f"0.9 m high (in brackets)")  # fmt: skip
     return [line]
+
+
+def poor_figures(here: dict[str, float], best: dict[str, float], margin_mm: float = 0.0) -> str | None:
+    """The measures of ``here`` (measure -> MAE, mm) over :data:`POOR_FACTOR` times, and ``margin_mm``
+    more than, ``best``'s, as ``"chest width +-16 mm (+-11), ..."``; None when there are none."""
+    poor = [k for k in here if here[k] > max(POOR_FACTOR * best[k], best[k] + margin_mm)]
+    if not poor:
+        return None
+    return ", ".join(f"{k.replace('_', ' ')} +-{here[k]:.0f} mm (+-{best[k]:.0f})" for k in poor)
 
 
 # Set-up -> its cameras: a placement of goatlab.synth.single_view.PLACEMENTS ("~" before it: on the
@@ -234,10 +241,8 @@ def setup_warnings(setup: str | None) -> list[str]:
     none for the recommended set-up, one as good, or a set-up the table does not hold (None: not recognised)."""
     if setup is None or setup == RIG_RECOMMENDED or setup not in RIG_MAE_MM:
         return []
-    here, best = RIG_MAE_MM[setup], RIG_MAE_MM[RIG_RECOMMENDED]
-    poor = [k for k in here if here[k] > max(POOR_FACTOR * best[k], best[k] + POOR_MARGIN_MM)]
-    if not poor:
+    figures = poor_figures(RIG_MAE_MM[setup], RIG_MAE_MM[RIG_RECOMMENDED], POOR_MARGIN_MM)
+    if figures is None:
         return []
-    figures = ", ".join(f"{k.replace('_', ' ')} +-{here[k]:.0f} mm (+-{best[k]:.0f})" for k in poor)
     return [f"rig set-up {setup}: the placement benchmark gives {figures} from it, against "
             f"{RIG_RECOMMENDED.replace('_', ' ')} (in brackets)"]  # fmt: skip

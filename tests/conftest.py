@@ -31,6 +31,19 @@ def model_data() -> ModelData:
     return load_model(DEFAULT_MODEL_PATH)
 
 
+@pytest.fixture(scope="session")
+def rig_walk(model_data: ModelData) -> list:
+    """Three captures of one doe walking under a side + overhead rig, 0.2 m apart (a fast walk):
+    ``goatlab.synth.rig_views.RigCase`` objects, rendered once for the rig tests."""
+    import numpy as np
+
+    from goatlab.synth.herd import sample_herd
+    from goatlab.synth.rig_views import rig_cases
+
+    rng = np.random.default_rng(3)
+    return list(rig_cases(model_data, sample_herd(1, rng, model_data), ["walking"], 3, rng, "side+overhead"))
+
+
 @pytest.fixture(scope="module")
 def browser(request: pytest.FixtureRequest) -> Iterator[Browser]:
     """Headless chromium for a test module, its viewport the module's ``BROWSER_SIZE`` (width,

@@ -9,34 +9,23 @@ from __future__ import annotations
 import json
 import shutil
 
-import numpy as np
 import pytest
 from browser import wait_for
 from test_gui import needs_browser
 
 from goatlab.cli import main as cli_main
 from goatlab.fit.rgbd import FrameFitter
-from goatlab.model import GoatModel, ModelData
+from goatlab.model import GoatModel
 
 SIDE, TOP = "cam0_side_2.0m", "overhead"
 
 
 @pytest.fixture(scope="module")
-def walk(model_data: ModelData) -> list:
-    """Three captures of one doe walking under a side + overhead rig."""
-    from goatlab.synth.herd import sample_herd
-    from goatlab.synth.rig_views import rig_cases
-
-    rng = np.random.default_rng(3)
-    return list(rig_cases(model_data, sample_herd(1, rng, model_data), ["walking"], 3, rng, "side+overhead"))
-
-
-@pytest.fixture(scope="module")
-def recordings(walk, tmp_path_factory) -> list[str]:
+def recordings(rig_walk, tmp_path_factory) -> list[str]:
     """One recording per camera and rig.json; the overhead camera drops capture 1."""
     from goatlab.synth.rig_views import write_rig_recordings
 
-    return [str(p) for p in write_rig_recordings(tmp_path_factory.mktemp("rec"), walk, drop={TOP: {1}})]
+    return [str(p) for p in write_rig_recordings(tmp_path_factory.mktemp("rec"), rig_walk, drop={TOP: {1}})]
 
 
 @pytest.fixture
@@ -51,7 +40,7 @@ def _refused(capsys, argv: list[str]) -> str:
     return err[0]
 
 
-def test_a_rig_that_does_not_match_is_refused_before_serving(recordings, walk, no_server, tmp_path, capsys) -> None:
+def test_a_rig_that_does_not_match_is_refused_before_serving(recordings, rig_walk, no_server, tmp_path, capsys) -> None:
     from goatlab.synth.rig_views import write_rig_recordings
 
     rig = str(next(iter({p.rsplit("/", 1)[0] for p in recordings}))) + "/rig.json"
@@ -64,7 +53,7 @@ def test_a_rig_that_does_not_match_is_refused_before_serving(recordings, walk, n
     (tmp_path / "focal.json").write_text(json.dumps(doc))
     line = _refused(capsys, [*recordings, "--rig", str(tmp_path / "focal.json")])
     assert f"camera '{TOP}'" in line and "fx" in line
-    skewed = write_rig_recordings(tmp_path / "skewed", walk[:2], offset_ms={TOP: 15.0})
+    skewed = write_rig_recordings(tmp_path / "skewed", rig_walk[:2], offset_ms={TOP: 15.0})
     line = _refused(capsys, [*map(str, skewed), "--rig", str(tmp_path / "skewed" / "rig.json")])
     assert "sync fault" in line and "15.0 ms" in line
 

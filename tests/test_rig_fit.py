@@ -18,16 +18,6 @@ SIDE, TOP = "cam0_side_2.0m", "overhead"
 
 
 @pytest.fixture(scope="module")
-def walk(model_data: ModelData) -> list:
-    """Three captures of one doe walking under a side + overhead rig (0.2 m apart: a fast walk)."""
-    from goatlab.synth.herd import sample_herd
-    from goatlab.synth.rig_views import rig_cases
-
-    rng = np.random.default_rng(3)
-    return list(rig_cases(model_data, sample_herd(1, rng, model_data), ["walking"], 3, rng, "side+overhead"))
-
-
-@pytest.fixture(scope="module")
 def slow_walk(model_data: ModelData) -> list:
     """Three captures of a doe walking at 0.8 m/s under a side + overhead rig, 15 a second (5 cm apart:
     a rate the tracker keeps up with)."""
@@ -39,11 +29,11 @@ def slow_walk(model_data: ModelData) -> list:
 
 
 @pytest.fixture(scope="module")
-def capture(walk, model_data: ModelData, tmp_path_factory):
+def capture(rig_walk, model_data: ModelData, tmp_path_factory):
     """The first capture as ``goatlab synth`` writes one: views/<camera>/ and cameras.json."""
     from goatlab.synth.rig_views import write_rig_case
 
-    return write_rig_case(tmp_path_factory.mktemp("rig") / "frame", walk[0], model_data)
+    return write_rig_case(tmp_path_factory.mktemp("rig") / "frame", rig_walk[0], model_data)
 
 
 def _refusal(capsys, argv: list[str], names: str) -> str:
@@ -53,7 +43,7 @@ def _refusal(capsys, argv: list[str], names: str) -> str:
     return err[0]
 
 
-def test_view_folders_are_fitted_at_once_in_the_rigs_world(capture, walk, tmp_path) -> None:
+def test_view_folders_are_fitted_at_once_in_the_rigs_world(capture, rig_walk, tmp_path) -> None:
     out = tmp_path / "fit"
     views = [str(capture / "views" / n) for n in (SIDE, TOP)]
     assert main(["fit-rgbd", *views, "--rig", str(capture / "cameras.json"), "--out", str(out)]) == 0
@@ -62,7 +52,7 @@ def test_view_folders_are_fitted_at_once_in_the_rigs_world(capture, walk, tmp_pa
     assert set(quality["rig"]["views"]) == {SIDE, TOP}
     # The fitted surface lies on the true one in the world frame (the floor at z = 0), not in a camera's.
     posed = trimesh.load(out / "posed.ply", process=False).vertices
-    assert cKDTree(walk[0].gt_mesh.vertices).query(posed)[0].mean() < 0.012
+    assert cKDTree(rig_walk[0].gt_mesh.vertices).query(posed)[0].mean() < 0.012
     assert abs(posed[:, 2].min()) < 0.03
 
 
@@ -112,21 +102,21 @@ def test_a_rig_that_does_not_match_its_frames_is_refused(capture, tmp_path, caps
     assert not (tmp_path / "fit").exists()
 
 
-def test_recordings_out_of_sync_are_refused(walk, tmp_path, capsys) -> None:
+def test_recordings_out_of_sync_are_refused(rig_walk, tmp_path, capsys) -> None:
     from goatlab.synth.rig_views import write_rig_recordings
 
-    paths = write_rig_recordings(tmp_path / "rec", walk[:2], offset_ms={TOP: 15.0})
+    paths = write_rig_recordings(tmp_path / "rec", rig_walk[:2], offset_ms={TOP: 15.0})
     line = _refusal(capsys, ["fit-rgbd", *map(str, paths), "--rig", str(tmp_path / "rec" / "rig.json"), "--out",
                              str(tmp_path / "fit")], "sync fault")  # fmt: skip
     assert "15.0 ms" in line and not (tmp_path / "fit").exists()
 
 
-def test_a_view_from_another_moment_is_graded_poor_not_silently_fitted(walk, model_data: ModelData) -> None:
+def test_a_view_from_another_moment_is_graded_poor_not_silently_fitted(rig_walk, model_data: ModelData) -> None:
     from goatlab.fit.rgbd import FrameFitter
     from goatlab.fit.rig_observation import observe_rig
     from goatlab.model import GoatModel
 
-    first, last = walk[0].frame, walk[2].frame  # 0.4 m of walking apart
+    first, last = rig_walk[0].frame, rig_walk[2].frame  # 0.4 m of walking apart
     mixed = RigFrame({SIDE: first.frames[SIDE], TOP: last.frames[TOP]}, first.cameras)
     fit = FrameFitter(GoatModel(model_data)).fit(observe_rig(mixed))
     assert fit.quality["flag"] != "good"

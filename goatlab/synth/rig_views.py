@@ -13,7 +13,6 @@ single side camera's. World frame: the floor at z = 0, +Z up, the corridor along
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -30,13 +29,12 @@ from goatlab.capture.sim.raycast import Raycaster
 from goatlab.capture.sim.sensor import SensorParams, goat_mask, simulate_depth
 from goatlab.fit.placement import RIG_SETUPS
 from goatlab.fit.rig_observation import RigFrame
-from goatlab.io.meshes import save_mesh
 from goatlab.measure.goat import measure_model_mesh
 from goatlab.measure.measurements import Measurements
 from goatlab.model.model_file import ModelData
 from goatlab.synth.herd import SyntheticGoat, rest_mesh, template_correspondence
 from goatlab.synth.sequences import PosedFrame, pose_goat, sequence
-from goatlab.synth.single_view import placement_camera
+from goatlab.synth.single_view import placement_camera, write_truth
 
 OVERHEAD_HEIGHT_M = (2.0, 2.5)  # an overhead camera's height over the floor, looking straight down
 OVERHEAD_OFFSET_M = 0.05  # ... within this of the goat's centre, per horizontal axis
@@ -145,12 +143,7 @@ def write_rig_case(folder: str | os.PathLike, case: RigCase, model: ModelData, m
     for name, f in case.frame.frames.items():
         write_frame(out / "views" / name, f.depth, f.color, f.intrinsics)
     write_cameras(out / "cameras.json", list(case.frame.cameras.values()), keep_previous=False)
-    gt = out / "gt"
-    gt.mkdir(parents=True, exist_ok=True)
-    if meshes:
-        save_mesh(gt / "mesh.ply", case.gt_mesh.vertices, model.f, keep_previous=False)
-        save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
-    (gt / "measurements.json").write_text(json.dumps(case.gt_measurements.to_json_dict(), indent=1) + "\n")
+    write_truth(out / "gt", case.gt_mesh.vertices, case.gt_rest, case.gt_measurements, model, meshes)
     return out
 
 

@@ -156,17 +156,25 @@ def single_view_cases(
                     yield render_case(model, goat, rest, posed, category, view, cam, rng, sensor)
 
 
+def write_truth(
+    gt: Path, posed: np.ndarray, rest: np.ndarray, measurements: Measurements, model: ModelData, meshes: bool = True,
+) -> Path:  # fmt: skip
+    """A synthetic frame's ``gt/`` folder: ``measurements.json`` and, with ``meshes``, ``mesh.ply`` (the
+    posed surface ``posed`` (N, 3), in the frame's frame) and ``rest.ply`` (``rest`` (N, 3)); returns it."""
+    gt.mkdir(parents=True, exist_ok=True)
+    if meshes:
+        save_mesh(gt / "mesh.ply", posed, model.f, keep_previous=False)
+        save_mesh(gt / "rest.ply", rest, model.f, keep_previous=False)
+    (gt / "measurements.json").write_text(json.dumps(measurements.to_json_dict(), indent=1) + "\n")
+    return gt
+
+
 def write_case(folder: str | os.PathLike, case: SingleViewCase, model: ModelData, meshes: bool = True) -> Path:
     """An RGBD frame folder (:mod:`goatlab.capture.frames`) with ``gt/``: ``measurements.json``, ``info.json`` and, with
     ``meshes``, ``mesh.ply`` (camera frame) and ``rest.ply``. No ``mask.png``: fitting finds the goat."""
     out = Path(folder)
     write_frame(out, case.frame.depth, case.frame.color, case.frame.intrinsics)
-    gt = out / "gt"
-    gt.mkdir(parents=True, exist_ok=True)
-    if meshes:
-        save_mesh(gt / "mesh.ply", case.gt_mesh.vertices, model.f, keep_previous=False)
-        save_mesh(gt / "rest.ply", case.gt_rest, model.f, keep_previous=False)
-    (gt / "measurements.json").write_text(json.dumps(case.gt_measurements.to_json_dict(), indent=1) + "\n")
+    gt = write_truth(out / "gt", case.gt_mesh.vertices, case.gt_rest, case.gt_measurements, model, meshes)
     (gt / "info.json").write_text(json.dumps(
         {"format": "goatlab.synth-view/1", "goat_id": case.goat_id, "category": case.category, "view": case.view,
          "camera": case.camera.to_json()}, indent=1) + "\n")  # fmt: skip

@@ -14,6 +14,7 @@ uses). Prints each measure's RMS error (mm), the fits' median observed chamfer (
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import torch
@@ -30,6 +31,26 @@ from goatlab.synth.single_view import single_view_cases
 MISFIT_CUT = 1.5
 
 
+def fit_errors(cases: Iterable, fit: Callable, label: Callable) -> tuple[np.ndarray, np.ndarray]:
+    """Each synthetic case (with its ``gt_measurements``) fitted by ``fit(case)``, one line printed per
+    case (``label(case)``): the (n, 6) measurement errors against the truth (mm, in
+    :data:`MEASUREMENT_KEYS`' order) and the (n,) chamfers (mm); a case the fit refuses is said and
+    left out."""
+    errors, chamfers = [], []
+    for case in cases:
+        try:
+            result = fit(case)
+        except GoatlabInputError as e:
+            print(f"{label(case)}: refused: {e}")
+            continue
+        truth = case.gt_measurements.as_dict()
+        errors.append([result.measurements.as_dict()[k] - truth[k] for k in MEASUREMENT_KEYS])
+        chamfers.append(result.metrics["chamfer"])
+        print(f"{label(case)}: chamfer {chamfers[-1]:.1f} "
+              + " ".join(f"{k} {e:+.1f}" for k, e in zip(MEASUREMENT_KEYS, errors[-1])), flush=True)  # fmt: skip
+    return np.array(errors), np.array(chamfers)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--does", type=int, default=12)
@@ -40,19 +61,8 @@ def main() -> None:
     data = load_model(args.model)
     fitter = FrameFitter(GoatModel(data))
     rng = np.random.default_rng(args.seed)
-    errors, chamfers = [], []
-    for case in single_view_cases(data, training_herd(args.does, args.seed, data), ["standing"], 1, rng):
-        try:
-            fit = fitter.fit(observe(case.frame))
-        except GoatlabInputError as e:
-            print(f"{case.goat_id} {case.view}: refused: {e}")
-            continue
-        truth = case.gt_measurements.as_dict()
-        errors.append([fit.measurements.as_dict()[k] - truth[k] for k in MEASUREMENT_KEYS])
-        chamfers.append(fit.metrics["chamfer"])
-        print(f"{case.goat_id} {case.view}: chamfer {chamfers[-1]:.1f} "
-              + " ".join(f"{k} {e:+.1f}" for k, e in zip(MEASUREMENT_KEYS, errors[-1])), flush=True)  # fmt: skip
-    e, ch = np.array(errors), np.array(chamfers)
+    cases = single_view_cases(data, training_herd(args.does, args.seed, data), ["standing"], 1, rng)
+    e, ch = fit_errors(cases, lambda case: fitter.fit(observe(case.frame)), lambda case: f"{case.goat_id} {case.view}")
     # The model error is what a fit that fits still misses: fits that fit worse than 1.5 times the
     # median chamfer are left out (a fit's std grows with its own misfit past TYPICAL_CHAMFER_MM).
     keep = ch <= MISFIT_CUT * np.median(ch)

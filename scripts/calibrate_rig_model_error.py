@@ -16,6 +16,8 @@ the table to paste into ``goatlab/fit/uncertainty.py`` after a change to the fit
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,13 +26,13 @@ from goatlab.fit.placement import RIG_SETUPS
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.rig_observation import observe_rig
 from goatlab.fit.uncertainty import TYPICAL_CHAMFER_MM
-from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import DEFAULT_MODEL_PATH, GoatModel, load_model
 from goatlab.synth.rig_views import matched_rig_cases
 from goatlab.synth.wide_herd import training_herd
 
-MISFIT_CUT = 1.5
+sys.path.insert(0, str(Path(__file__).parent))
+from calibrate_model_error import MISFIT_CUT, fit_errors  # noqa: E402  (the single view's, the same rule)
 
 
 def main() -> None:
@@ -46,19 +48,9 @@ def main() -> None:
     goats = training_herd(args.does, args.seed, data)
     table = {}
     for setup in args.setups:
-        errors, chamfers = [], []
-        for case in matched_rig_cases(data, goats, ["standing", "walking"], setup, args.seed):
-            try:
-                fit = fitter.fit(observe_rig(case.frame))
-            except GoatlabInputError as e:
-                print(f"{setup} {case.goat_id} {case.category}: refused: {e}")
-                continue
-            truth = case.gt_measurements.as_dict()
-            errors.append([fit.measurements.as_dict()[k] - truth[k] for k in MEASUREMENT_KEYS])
-            chamfers.append(fit.metrics["chamfer"])
-            print(f"{setup} {case.goat_id} {case.category}: chamfer {chamfers[-1]:.1f} "
-                  + " ".join(f"{k} {e:+.1f}" for k, e in zip(MEASUREMENT_KEYS, errors[-1])), flush=True)  # fmt: skip
-        e, ch = np.array(errors), np.array(chamfers)
+        cases = matched_rig_cases(data, goats, ["standing", "walking"], setup, args.seed)
+        e, ch = fit_errors(cases, lambda case: fitter.fit(observe_rig(case.frame)),
+                           lambda case: f"{setup} {case.goat_id} {case.category}")
         keep = ch <= MISFIT_CUT * np.median(ch)
         misfit = np.maximum(1.0, ch / TYPICAL_CHAMFER_MM)[:, None]  # what the std multiplies the model error by
         rms = np.sqrt(((e / misfit)[keep] ** 2).mean(axis=0))

@@ -220,6 +220,11 @@ class FrameTerms:
         self.m2s: Pairs | None = None
 
     @property
+    def view_share(self) -> float:
+        """Each view's weight in an image term (silhouette, outline, keypoints): their mean over the views."""
+        return 1.0 / len(self.views)
+
+    @property
     def tree(self) -> cKDTree:
         """A single view's KD-tree of its points (camera frame)."""
         if len(self.views) > 1:

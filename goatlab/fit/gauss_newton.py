@@ -307,7 +307,7 @@ def curvature(
             parts.append(pair_curvature(vertices, pairs, stage.sigma, stage.weight(term)))
     if stage.weight("ground"):
         parts.append(ground_curvature(vertices, terms, stage.weight("ground")))
-    share = 1.0 / len(terms.views)  # the image terms are the views' mean
+    share = terms.view_share
     for view in terms.views:
         cam = view.to_camera_np(vertices)
         if stage.weight("coverage"):

@@ -115,7 +115,7 @@ class LiveScene:
                     scene.remove_by_name(node)
                     continue
                 points, _ = frame_points(frame.frames[name])
-                world = points @ cam.camera_to_world[:3, :3].T + cam.camera_to_world[:3, 3]
+                world = cam.to_world(points)
                 world = world[self._near(world)].astype(np.float32)
                 colors = np.tile(np.array(VIEW_COLORS[i % len(VIEW_COLORS)], np.uint8), (len(world), 1))
                 scene.add_point_cloud(node, world, colors, point_size=POINT_SIZE, point_shape="circle")

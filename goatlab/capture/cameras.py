@@ -255,6 +255,11 @@ class Camera:
         w2c = self.world_to_camera
         return np.asarray(points_world, dtype=np.float64).reshape(-1, 3) @ w2c[:3, :3].T + w2c[:3, 3]
 
+    def to_world(self, points_camera: np.ndarray, directions: bool = False) -> np.ndarray:
+        """(N, 3) camera-frame points, metres (unit ``directions``: normals, rotated only) -> (N, 3) world."""
+        x = np.asarray(points_camera, dtype=np.float64).reshape(-1, 3) @ self.camera_to_world[:3, :3].T
+        return x if directions else x + self.camera_to_world[:3, 3]
+
     def project(self, points_world: np.ndarray) -> np.ndarray:
         """(N, 3) world points, metres -> (N, 2) pixel coordinates (NaN behind the camera)."""
         return self.intrinsics.project(self.to_camera(points_world))

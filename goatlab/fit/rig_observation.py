@@ -103,8 +103,7 @@ class RigObservation:
         """Camera name -> the mean (3,) of its view's goat points in the world: a tracking step's
         start moves by how far each camera's own centroid moved (a camera dropping out or coming back
         shifts the centroid of all the points without the goat moving)."""
-        return {v.name: v.obs.points.mean(axis=0) @ v.camera.camera_to_world[:3, :3].T + v.camera.center
-                for v in self.views}  # fmt: skip
+        return {v.name: v.camera.to_world(v.obs.points.mean(axis=0))[0] for v in self.views}
 
 
 def rig_observation(views: list[CameraView], missing: dict[str, str]) -> RigObservation:
@@ -116,8 +115,8 @@ def rig_observation(views: list[CameraView], missing: dict[str, str]) -> RigObse
     if not views:
         why = "; ".join(f"{n}: {r}" for n, r in missing.items()) or "no camera gave a frame"
         raise GoatlabInputError(f"no camera shows the goat ({why})")
-    points = np.concatenate([v.obs.points @ v.camera.camera_to_world[:3, :3].T + v.camera.center for v in views])
-    normals = np.concatenate([v.obs.normals @ v.camera.camera_to_world[:3, :3].T for v in views])
+    points = np.concatenate([v.camera.to_world(v.obs.points) for v in views])
+    normals = np.concatenate([v.camera.to_world(v.obs.normals, directions=True) for v in views])
     best = max(views, key=lambda v: len(v.obs.points))
     return RigObservation(views, world_floor(), points, normals, best.camera.center, dict(missing))
 

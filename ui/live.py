@@ -280,8 +280,8 @@ class LiveApp:
         self.gui.messages.content = (f"Rendering the walk before playing it at the sensor's rate: {done} of "
                                      f"{total} frames...")  # fmt: skip
 
-    def _frames(self, source: FrameSource) -> Iterator[tuple[str, RGBDFrame]]:
-        """The source's frames as the player lets them through, ``(name, frame, follows)``; each is
+    def _frames(self, source: FrameSource) -> Iterator[tuple[str, RGBDFrame, bool, float | None]]:
+        """The source's frames as the player lets them through, ``(name, frame, follows, time_s)``; each is
         read (decoded) only when it is to be fitted, and drawn before it is fitted.
 
         With :attr:`drop_frames`, frames arrive at the sensor's rate and the newest is fitted
@@ -312,7 +312,7 @@ class LiveApp:
                 self.show_points(frame)
                 self.gui.messages.content = f"Fitting frame {named.name}..."
                 self._at_seam = not named.follows
-                yield named.name, frame, named.follows
+                yield named.name, frame, named.follows, named.timestamp_s
         finally:
             if self.sensor is not None:
                 self.sensor.close()

@@ -4,7 +4,10 @@ A camera does not wait for the fit. :class:`LatestFrames` reads a source in a th
 recording or a frame folder played at the sensor's rate, a live camera at its own), keeps only the
 newest frame, and hands that one to the consumer when it is ready for the next: frames that arrived
 while the consumer was busy are dropped and counted, so a slow fit shows a stale count, never a
-growing lag behind the sensor.
+growing lag behind the sensor. A frame from a source without a clock (frame folders) is stamped
+with its arrival time (``timestamp_s``, :func:`time.monotonic`), so that the consumer knows how much
+time the dropped frames spanned (the tracker predicts the goat that far on); a frame that replaces one
+that did not follow the frame before it (a looped source's seam) does not follow either.
 """
 
 from __future__ import annotations
@@ -93,11 +96,17 @@ class LatestFrames(Closing):
                     due = max(due + 1.0 / self.fps, time.monotonic())
                     with self._cond:
                         self._cond.wait_for(lambda: self._closed, timeout=max(due - time.monotonic(), 0.0))
+                arrived = time.monotonic()
+                if frame.timestamp_s is None:  # a source without a clock (frame folders): the sensor's
+                    frame.timestamp_s = arrived
                 with self._cond:
                     self.received += 1
-                    self.dropped += self._newest is not None
+                    if self._newest is not None:
+                        self.dropped += 1
+                        # a seam dropped: the newer frame does not follow the one taken last either
+                        frame.follows = frame.follows and self._newest.follows
                     self._newest = frame
-                    self._arrivals.append(time.monotonic())
+                    self._arrivals.append(arrived)
                     self._cond.notify_all()
         except Exception as e:  # handed to the consumer, who raises it: the source's own message
             self._error = e

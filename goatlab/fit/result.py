@@ -82,6 +82,7 @@ class RGBDFit(ModelFit):
     rig: dict | None = None
     # A rig's fit: camera name -> the mean of its view's goat points (world); None: one camera.
     view_centroids: dict[str, np.ndarray] | None = None
+    time_s: float | None = None  # the frame's capture time, seconds on its source's clock; None: unknown
 
     def extra_quality(self) -> dict:
         """The floor; one camera's pose recovered from it, and the placement benchmark's warnings

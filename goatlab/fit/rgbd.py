@@ -31,7 +31,7 @@ from goatlab.fit.quality import FRAME_BANDS, grade
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rig_observation import AnyObservation, RigFrame, RigObservation, observe_frame, observe_near
 from goatlab.fit.stages import HEADINGS_DEG, RECOVER_STAGE, RGBD_STAGES, TRACK_STAGE, Stage, rig_stages
-from goatlab.fit.start import HeadingGuess, guess_heading, initial_params, turned, warm_start
+from goatlab.fit.start import HeadingGuess, ahead, guess_heading, initial_params, lead, turned, warm_start
 from goatlab.fit.subset import SubsetGoat, spread_vertices
 from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.goat import measure_model_mesh
@@ -187,11 +187,11 @@ class FrameFitter:
 
     def next_fit(
         self, frame: RGBDFrame | RigFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None = None,
-        before: RGBDFit | None = None, follows: bool = True,
+        before: RGBDFit | None = None, follows: bool = True, time_s: float | None = None,
     ) -> NextFit:  # fmt: skip
         """A sequence's next frame: tracked from ``last`` (the goat found near it,
         :func:`goatlab.fit.observation.observe_tracked`, and :meth:`track_step`); a lost track re-placed
-        from ``last`` (:meth:`recover`); fitted cold (:func:`goatlab.fit.observation.observe`,
+        from ``last`` in the whole frame (below); fitted cold (:func:`goatlab.fit.observation.observe`,
         :meth:`fit`) only when there is no last fit or the recovery is lost too.
 
         A fit is lost when it failed, or when its chamfer grew past :data:`DRIFT_FACTOR` times (and
@@ -199,38 +199,55 @@ class FrameFitter:
         ``before``: the fit before ``last``, whose change to ``last`` the step starts ahead by
         (:func:`goatlab.fit.start.warm_start`). ``follows`` False: the frame does not follow ``last``
         (a looped source's seam): the goat is looked for in the whole frame and re-placed from
-        ``last`` (a recovery: a tracking step from ``last`` moved to the goat's points, then, if that
-        is lost, a re-placement), fitted cold only when that is lost. So is a goat that left the
-        window round ``last``, or that tracking and a recovery in that window lost (it walked on while
-        a slow fit ran, as live): a second recovery, from the whole frame, before a cold fit.
+        ``last`` (a recovery: a tracking step from ``last`` moved to the goat's points and a second
+        from where it stopped, then, if that is lost, :meth:`recover`), fitted cold only when that is
+        lost. So is a goat that left the window round ``last``, or that tracking in that window lost
+        (she walked on while a slow fit ran, as live).
+
+        ``time_s``: the frame's capture time (seconds, the source's clock; the fit keeps it as its
+        ``time_s``). With ``before``, the goat is looked for and the step started as far ahead of
+        ``last`` as the time since it says (:func:`goatlab.fit.start.lead`: a live view that dropped
+        frames predicts her farther on); without a time, one frame's move ahead.
 
         Raises:
             GoatlabInputError: the frame refused by :func:`goatlab.fit.observation.observe` (no goat
                 in view...).
         """
+        step = self._next_fit(frame, last, anchor_mm, keypoints, before, follows, time_s)
+        step.fit.time_s = time_s
+        return step
+
+    def _next_fit(
+        self, frame: RGBDFrame | RigFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None,
+        before: RGBDFit | None, follows: bool, time_s: float | None,
+    ) -> NextFit:  # fmt: skip
         t0 = time.perf_counter()
         obs = None
         if last is not None and follows:
+            frames_ahead = lead(last, before, time_s)
             try:
-                obs = observe_near(frame, last, keypoints)
+                obs = observe_near(frame, ahead(last, before, frames_ahead), keypoints)
             except SourceFault:
                 raise
             except GoatlabInputError:  # the goat left the window: look for it in the whole frame
                 obs = None
             if obs is not None:
                 seen = time.perf_counter() - t0
-                fit, start = self.track_step(obs, last, before=before), "tracked"
-                if lost(fit, anchor_mm):
-                    fit, start = self.recover(obs, last), "recovered"
+                fit = self.track_step(obs, last, before=before, lead_frames=frames_ahead)
                 if not lost(fit, anchor_mm):
-                    return NextFit(fit, obs, start, seen)
-        if last is not None:  # a seam, or the goat far from the last fit (a slow fit let it walk on):
-            # the goat of the whole frame: first a tracking step from the last fit moved to where her
-            # points are now (tens of milliseconds), then a re-placement from it (tenths of a second)
+                    return NextFit(fit, obs, "tracked", seen)
+        if last is not None:  # a seam, a goat that left the window or that the window lost (she walked
+            # on while a slow fit ran, as live, and the window holds part of her): the goat of the
+            # whole frame, tracked from the last fit moved to where her points are now (a step, and a
+            # second from where it stopped: tens of milliseconds each), re-placed (tenths of a second)
+            # only when that is lost. The window's own observation is not re-placed from: measured on
+            # the live app's 2-second walk, that re-placement (0.4 s) was lost 14 times in 15.
             t0 = time.perf_counter()
             obs = observe_frame(frame, keypoints)
             seen = time.perf_counter() - t0
             fit = self.track_step(obs, last)
+            if lost(fit, anchor_mm):
+                fit = self.track_step(obs, fit)
             if lost(fit, anchor_mm):
                 fit = self.recover(obs, last)
             if not lost(fit, anchor_mm):
@@ -242,15 +259,16 @@ class FrameFitter:
 
     def track_step(
         self, obs: AnyObservation, last: RGBDFit | FitParams, callback: Callback | None = None,
-        before: RGBDFit | None = None,
+        before: RGBDFit | None = None, lead_frames: float = 1.0,
     ) -> RGBDFit:  # fmt: skip
         """One tracking step: the tracking stage (:data:`goatlab.fit.stages.TRACK_STAGE`) on the
-        tracking subset, started from the last fit (:func:`goatlab.fit.start.warm_start`). Quick
+        tracking subset, started from the last fit (:func:`goatlab.fit.start.warm_start`, its joints
+        ``lead_frames`` of ``before``'s change on). Quick
         metrics; the last fit's measurements kept when the stage leaves the shape (betas and scale) as
         it was."""
         t0 = time.perf_counter()
         terms = FrameTerms(self.track_goat, obs)
-        params = warm_start(last, obs, before)
+        params = warm_start(last, obs, before, lead_frames)
         log = run_frame_stage(self.track_goat, self.track_forward, params, self.track, terms, callback)
         return self._keep_shape(last, (self.track,), lambda kept: self.result(
             obs, params, terms, [log], {self.track.name: log.seconds}, True, t0, measurements=kept))  # fmt: skip

@@ -102,7 +102,8 @@ class FrameOutcome:
 
 
 def fit_frames(
-    frames: Iterable[tuple[str, RGBDFrame] | tuple[str, RGBDFrame, bool]], fitter: FrameFitter,
+    frames: Iterable[tuple[str, RGBDFrame] | tuple[str, RGBDFrame, bool] | tuple[str, RGBDFrame, bool, float | None]],
+    fitter: FrameFitter,
     keypoints: Callable[[RGBDFrame], object] | None = None, keyframes: KeyframeSink | None = None,
 ) -> Iterator[FrameOutcome]:  # fmt: skip
     """Fit named frames in order, each warm-started from the last good fit
@@ -117,7 +118,9 @@ def fit_frames(
         frames: ``(name, frame)`` pairs, or ``(name, frame, follows)``: ``follows`` False where the
             frame does not follow the one before (a looped source's seam), so the goat is re-placed
             from the last good fit (a recovery, :meth:`goatlab.fit.rgbd.FrameFitter.next_fit`)
-            instead of tracked.
+            instead of tracked; or ``(name, frame, follows, time_s)``: ``time_s`` the frame's capture
+            time (seconds, None: unknown), so that a frame that came after dropped ones is looked for
+            farther on (:func:`goatlab.fit.start.lead`).
         fitter: the fitter (its model and stages).
         keypoints: optional detector ``frame -> Keypoints2D``.
         keyframes: offered every fitted frame (with its observation), for a joint
@@ -131,12 +134,13 @@ def fit_frames(
     last: RGBDFit | None = None
     before: RGBDFit | None = None  # the fit before last, when last was tracked from it
     anchor = np.inf  # chamfer (mm) of the last cold fit
-    for name, frame, *follows in frames:
+    for name, frame, *extra in frames:
         kp = keypoints(frame) if keypoints is not None else None
-        if follows and not follows[0]:
+        follows = extra[0] if extra else True
+        if not follows:
             before = None  # no motion to extrapolate across a seam
         try:
-            step = fitter.next_fit(frame, last, anchor, kp, before, follows=not follows or follows[0])
+            step = fitter.next_fit(frame, last, anchor, kp, before, follows, extra[1] if len(extra) > 1 else None)
         except SourceFault:
             raise  # every later frame would repeat it: the stream stops with its message
         except GoatlabInputError as e:
@@ -147,7 +151,8 @@ def fit_frames(
         if step.start == "cold":
             anchor = fit.metrics["chamfer"]
         good = fit if fit.quality["flag"] != "failed" else None
-        before, last = (last if step.start == "tracked" and good is not None else None), good
+        # the motion from last to this fit, to predict the next frame by (not across a seam)
+        before, last = (last if step.start != "cold" and follows and good is not None else None), good
         if keyframes is not None:
             keyframes.offer(name, step.observation, fit)
         yield FrameOutcome(name, fit, None, step.start, step.observe_s)

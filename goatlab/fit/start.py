@@ -106,14 +106,43 @@ def initial_params(
 
 
 MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a tracking step is started ahead by
+# A prediction goes at most this many of the last frame-to-frame intervals ahead: a live view that
+# dropped frames extrapolates the walk that far; past it (a long stall) the goat is looked for afresh.
+MAX_LEAD = 4.0
 
 
-def warm_start(init: RGBDFit | FitParams, obs: AnyObservation, before: RGBDFit | None = None) -> FitParams:
+def lead(last: RGBDFit, before: RGBDFit | None, now_s: float | None) -> float:
+    """How many of the intervals between ``before``'s frame and ``last``'s have passed from ``last``'s
+    to now (``now_s``, the new frame's capture time, seconds on the source's clock), capped at
+    :data:`MAX_LEAD`: a live view that dropped frames predicts the goat that much farther. 1 (a frame
+    each) where a time is unknown or the interval is not positive; 0 without ``before`` (no motion known)."""
+    if before is None:
+        return 0.0
+    if now_s is None or last.time_s is None or before.time_s is None:
+        return 1.0
+    interval = last.time_s - before.time_s
+    if interval <= 0 or now_s < last.time_s:
+        return 1.0
+    return float(min((now_s - last.time_s) / interval, MAX_LEAD))
+
+
+def ahead(last: RGBDFit, before: RGBDFit | None, lead_frames: float) -> RGBDFit:
+    """``last`` moved on by ``lead_frames`` times its root's move since ``before`` (metres, the fit's
+    frame): where the goat's surface is expected in the new frame, for the tracking window
+    (:func:`goatlab.fit.observation.observe_tracked`) to be drawn round. ``last`` itself without a move."""
+    if before is None or not lead_frames:
+        return last
+    move = lead_frames * (last.params.transl[0] - before.params.transl[0]).detach().double().numpy()
+    return dataclasses.replace(last, posed_vertices=last.posed_vertices + move)
+
+
+def warm_start(init: RGBDFit | FitParams, obs: AnyObservation, before: RGBDFit | None = None,
+               lead_frames: float = 1.0) -> FitParams:  # fmt: skip
     """A copy of the parameters to start a tracking step from: a last fit's, translated by how far the
     goat's points moved since its frame (a rig's: by how far each camera's own points moved, over the
     cameras both frames have), and, given the fit ``before`` it, its joints turned on by
-    :data:`MOTION_CARRY` of the change between the two (a walking goat's legs swing on); given
-    parameters as they are."""
+    :data:`MOTION_CARRY` of the change between the two for each of ``lead_frames`` intervals
+    (:func:`lead`: a walking goat's legs swing on); given parameters as they are."""
     if isinstance(init, FitParams):
         return init.copy()
     params = init.params.copy()
@@ -125,7 +154,7 @@ def warm_start(init: RGBDFit | FitParams, obs: AnyObservation, before: RGBDFit |
             shift = np.mean([now[n] - init.view_centroids[n] for n in shared], axis=0)
     params.transl += torch.as_tensor(shift, dtype=params.transl.dtype)
     if before is not None and MOTION_CARRY:
-        params.pose += MOTION_CARRY * (init.params.pose - before.params.pose)
+        params.pose += MOTION_CARRY * lead_frames * (init.params.pose - before.params.pose)
     return params
 
 

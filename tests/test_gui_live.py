@@ -51,14 +51,14 @@ def test_apps_refuse_bad_arguments_in_one_line(capsys) -> None:
 def test_live_sources(model_data) -> None:
     from goatlab.capture.sources import FolderSource, camera_device
     from goatlab.synth.single_view import SyntheticWalk
-    from goatlab.ui.live_source import SAMPLE_SEQUENCE, source_opener
+    from goatlab.ui.live_source import SAMPLE_WALK, source_opener
 
     opener = source_opener("synthetic", model_data, 5, 0)
     walk = opener()
     assert isinstance(walk, SyntheticWalk) and len(walk) == 5 and opener() is walk  # a restart replays its frames
-    if SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir():  # a checkout ships the sample sequence: the default
+    if SAMPLE_WALK is not None and SAMPLE_WALK.is_dir():  # a checkout ships the 2-second sample walk: the default
         sample = source_opener(None, model_data, 5, 0)()
-        assert isinstance(sample, FolderSource) and len(sample) == 12 and sample.names[0] == "frame_000"
+        assert isinstance(sample, FolderSource) and len(sample) == 60 and sample.names[0] == "frame_000"
     assert camera_device("kinect") == 0 and camera_device("kinect:2") == 2 and camera_device("synthetic") is None
 
 

@@ -19,9 +19,9 @@ Sources: a frame folder, a folder of frame folders, a synthetic frame's ``views/
 Kinect ``.mkv`` recording (:func:`goatlab.capture.sources.open_source`); a live Azure Kinect
 (``kinect``, ``kinect:DEVICE``; the ``source.azure_kinect`` plugin, which needs pyk4a); or
 ``synthetic``, a synthetic doe walking past a side camera, rendered before it plays (nothing is
-written). The default is the 12-frame sample sequence shipped in ``sample_data/sequence``, looped
-(``synthetic`` where goatlab is installed without it); ``sample_data/walk`` is a 2-second walk past
-the camera that the app cannot track yet (benchmarks/bench_live.py). A recording or frame folders play over and
+written). The default is the 2-second sample walk past the camera shipped in ``sample_data/walk``, looped
+(``synthetic`` where goatlab is installed without it; benchmarks/bench_live.py measures the app
+on it). A recording or frame folders play over and
 over (``--once``: to the end), the tracker re-placing the goat where the source starts again; a
 frame is decoded only when it is fitted. The session's measurements (the running estimate with its
 sd, every frame's values) download from the panel as CSV or JSON, and ``--export FILE`` writes them.
@@ -390,7 +390,7 @@ def main(
     Args:
         source: a frame folder, a folder of frame folders, a synthetic frame (its views/), an Azure Kinect
             .mkv recording, "kinect" / "kinect:DEVICE" for a live Azure Kinect (needs pyk4a), or "synthetic" for
-            a doe walking past a side camera, rendered before it plays; default: the sample sequence of sample_data/sequence.
+            a doe walking past a side camera, rendered before it plays; default: the 2-second sample walk of sample_data/walk.
             Several: one per camera of --rig (recordings or frame folders named by their camera, or kinect:N each).
         rig: the rig (goatlab.rig/1 from goatlab calibrate, or a dataset's cameras.json) whose cameras the
             sources are: fitted at once in its world frame, each view drawn; needed for several sources.

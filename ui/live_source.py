@@ -17,9 +17,8 @@ from goatlab.model import ModelData
 from goatlab.samples import sample_data_dir
 
 # The sample walks (``goatlab synth-view``) of a clone's sample data; an installed goatlab has none:
-# the 12-frame sequence the app plays by default, and the 2-second walk past the camera (measured
-# with benchmarks/bench_live.py: the app keeps up with the looped sequence, 7.2 fits/s and 74 %
-# tracked on the quiet 2-core machine, not yet with the longer walk, 0.9 fits/s, every fit a recovery).
+# the 2-second walk past the camera that the app plays by default, and the 12-frame sequence the
+# tests and fingerprints fit (benchmarks/bench_live.py measures the app on the walk).
 SAMPLE_SEQUENCE: Path | None = None if sample_data_dir() is None else sample_data_dir() / "sequence"
 SAMPLE_WALK: Path | None = None if sample_data_dir() is None else sample_data_dir() / "walk"
 
@@ -30,7 +29,7 @@ def source_opener(source: str | None, model: ModelData, frames: int, seed: int) 
 
     Args:
         source: what :func:`open_source` opens (a path, ``kinect``, ``kinect:DEVICE``, ``synthetic``).
-            None: the sample sequence :data:`SAMPLE_SEQUENCE` of a clone, else ``synthetic``.
+            None: the sample walk :data:`SAMPLE_WALK` of a clone, else ``synthetic``.
         model: the model of the synthetic doe.
         frames, seed: the synthetic walk's.
 
@@ -40,8 +39,8 @@ def source_opener(source: str | None, model: ModelData, frames: int, seed: int) 
             that the command ends with one line instead of starting the server).
     """
     if source is None:
-        has_sample = SAMPLE_SEQUENCE is not None and SAMPLE_SEQUENCE.is_dir()
-        source = str(SAMPLE_SEQUENCE) if has_sample else SYNTHETIC
+        has_sample = SAMPLE_WALK is not None and SAMPLE_WALK.is_dir()
+        source = str(SAMPLE_WALK) if has_sample else SYNTHETIC
     if source == SYNTHETIC:  # rendered once, replayed at each restart
         walk = open_source(SYNTHETIC, model, frames, seed)
         return lambda: walk

@@ -380,9 +380,14 @@ TRACK_ITERS = 3  # Gauss-Newton steps a tracking step may take (TRACK_STAGE, bel
 # gave a chamfer of 4.8 mm in 22 ms where Adam's ten iterations gave 5.9 mm in 110 ms; on the
 # synthetic walks the steps after the first cut the error against the truth from 7.3 to 6.4 mm and
 # the recoveries from 6.7 to 0.8 per 100 frames.
+# A step that gains less than TRACK_TOL of the loss ends the stage: the next would gain less still.
+# Measured on the shipped walk fitted every third frame (the live app's pace), most steps ran all
+# three iterations, the third taking 1.26 -> 1.23 or so; with 0.2 the tracked frames took 0.07 s
+# instead of 0.10 at the same chamfer (5.4 mm), every frame 0.05 s both ways.
+TRACK_TOL = 0.2
 TRACK_STAGE = Stage("track", ("orient", "transl", "pose"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},
                     max_iters=TRACK_ITERS, match_every=1, max_distance=0.08, sigma=0.02,
-                    solver="gauss_newton")  # fmt: skip
+                    solver="gauss_newton", tol=TRACK_TOL)  # fmt: skip
 # Recovery of a lost track (goatlab.fit.rgbd.FrameFitter.recover): the last good pose, turned about the
 # floor's normal when its loss is high (rgbd.RECOVER_TURNS_DEG), placed by position and heading alone.
 RECOVER_STAGE = Stage("recover", ("orient", "transl"), {**FRAME_DATA_WEIGHTS, "pose_l2": 0.3, "shape": 0.02},

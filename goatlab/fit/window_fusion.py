@@ -52,6 +52,7 @@ from goatlab.io.errors import GoatlabInputError
 # cached fits, 2 goats, 30 captures/s): the tracked fits' chamfer 4.4 -> 4.2 mm, N = 5 fused mean error
 # 2.39 -> 2.09 and 1.36 -> 1.23 mm before the alignment; about 0.3 s a capture.
 REFINE_ITERS = 10
+REFINE_TOL = 1e-3  # ... until a step gains less than this share of the loss (not the live tracker's TRACK_TOL)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,7 +158,7 @@ def fit_window(
     refiner = None
     if refine_iters > 0:
         refiner = copy.copy(fitter)  # the same subset and model, a longer tracking stage
-        refiner.track = dataclasses.replace(fitter.track, name="refine", max_iters=refine_iters)
+        refiner.track = dataclasses.replace(fitter.track, name="refine", max_iters=refine_iters, tol=REFINE_TOL)
     out: list[tuple[WindowCapture, RigObservation]] = []
     anchor = None
     for frame in frames:

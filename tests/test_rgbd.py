@@ -358,14 +358,28 @@ def test_fit_with_2d_keypoints(cases, fitter, goat):
 
 
 def test_tracking_fits_cold_when_it_drifts_past_recovery(cases, fitter, monkeypatch):
-    """A tracked frame whose chamfer grows past the drift bound, and whose recovery does too, is fitted
-    cold (the frame itself, not the next)."""
+    """A tracked frame whose chamfer grows past the drift bound, and whose recovery grows past the
+    recovery's, is fitted cold (the frame itself, not the next)."""
     from goatlab.fit import rgbd
 
     monkeypatch.setattr(rgbd, "DRIFT_FACTOR", 0.0)  # every tracked or recovered fit counts as drifted
     monkeypatch.setattr(rgbd, "DRIFT_MARGIN_MM", -1e9)
+    monkeypatch.setattr(rgbd, "RECOVERY_MARGIN_MM", -1e9)
     outcomes = list(fit_frames(((str(i), c.frame) for i, c in enumerate(cases[:2])), fitter))
     assert [o.start for o in outcomes] == ["cold", "cold"]
+
+
+def test_a_recovery_a_little_past_the_drift_bound_is_kept_not_fitted_cold(cases, fitter, monkeypatch):
+    """Every tracked fit counts as drifted, but the re-placement from the whole frame lies within the
+    recovery's margin of the last cold fit: it is kept (a cold fit would take seconds for no better
+    fit), the best of its tries."""
+    from goatlab.fit import rgbd
+
+    monkeypatch.setattr(rgbd, "DRIFT_FACTOR", 0.0)
+    monkeypatch.setattr(rgbd, "DRIFT_MARGIN_MM", -1e9)
+    outcomes = list(fit_frames(((str(i), c.frame) for i, c in enumerate(cases[:2])), fitter))
+    assert [o.start for o in outcomes] == ["cold", "recovered"]
+    assert outcomes[1].fit.metrics["chamfer"] < outcomes[0].fit.metrics["chamfer"] + rgbd.RECOVERY_MARGIN_MM
 
 
 def test_a_lost_track_is_recovered_from_the_last_good_pose(cases, fitter, tracked, monkeypatch):

@@ -114,11 +114,20 @@ class Placed:
 DRIFT_FACTOR, DRIFT_MARGIN_MM = 1.3, 3.0  # a tracked fit this far past the last cold fit's chamfer has drifted
 
 
-def lost(fit: RGBDFit, anchor_mm: float) -> bool:
+# A re-placement in the whole frame is refitted cold only past this margin over the last cold fit's
+# chamfer: a cold fit takes seconds, in which a live goat walks on as far as the sample walk is long,
+# and where a re-placement reads 8-15 mm (her far end out of view, a stride the tracking pose lags) a
+# cold fit of the same frame read about the same (the app on the 2-second walk: 13.5 against 14.6 mm).
+RECOVERY_MARGIN_MM = 10.0
+
+
+def lost(fit: RGBDFit, anchor_mm: float, recovery: bool = False) -> bool:
     """Whether a tracked fit lost the goat: failed, or drifted past :data:`DRIFT_FACTOR` times (and
-    :data:`DRIFT_MARGIN_MM` more than) ``anchor_mm``, the chamfer of the last cold fit."""
+    :data:`DRIFT_MARGIN_MM` more than) ``anchor_mm``, the chamfer of the last cold fit; a
+    ``recovery`` past :data:`RECOVERY_MARGIN_MM` more."""
     chamfer = fit.metrics["chamfer"]
-    return fit.quality["flag"] == "failed" or chamfer > max(DRIFT_FACTOR * anchor_mm, anchor_mm + DRIFT_MARGIN_MM)
+    margin = RECOVERY_MARGIN_MM if recovery else DRIFT_MARGIN_MM
+    return fit.quality["flag"] == "failed" or chamfer > max(DRIFT_FACTOR * anchor_mm, anchor_mm + margin)
 
 
 @dataclasses.dataclass
@@ -201,7 +210,7 @@ class FrameFitter:
         (a looped source's seam): the goat is looked for in the whole frame and re-placed from
         ``last`` (a recovery: a tracking step from ``last`` moved to the goat's points and a second
         from where it stopped, then, if that is lost, :meth:`recover`), fitted cold only when that is
-        lost. So is a goat that left the window round ``last``, or that tracking in that window lost
+        lost by :data:`RECOVERY_MARGIN_MM`. So is a goat that left the window round ``last``, or that tracking in that window lost
         (she walked on while a slow fit ran, as live).
 
         ``time_s``: the frame's capture time (seconds, the source's clock; the fit keeps it as its
@@ -245,12 +254,13 @@ class FrameFitter:
             t0 = time.perf_counter()
             obs = observe_frame(frame, keypoints)
             seen = time.perf_counter() - t0
-            fit = self.track_step(obs, last)
-            if lost(fit, anchor_mm):
-                fit = self.track_step(obs, fit)
-            if lost(fit, anchor_mm):
-                fit = self.recover(obs, last)
-            if not lost(fit, anchor_mm):
+            tries = [self.track_step(obs, last)]
+            if lost(tries[-1], anchor_mm):
+                tries.append(self.track_step(obs, tries[-1]))
+            if lost(tries[-1], anchor_mm):
+                tries.append(self.recover(obs, last))
+            fit = tries[-1] if not lost(tries[-1], anchor_mm) else min(tries, key=lambda f: f.metrics["chamfer"])
+            if not lost(fit, anchor_mm, recovery=True):
                 return NextFit(fit, obs, "recovered", seen)
             return NextFit(self.fit(obs), obs, "cold", seen)
         t0 = time.perf_counter()

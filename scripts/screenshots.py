@@ -8,7 +8,7 @@ changed but the pictures) and photographs it in headless chromium (``tests/brows
   tab with the hotkeys, another annotator's set in grey, a second tab asking who is annotating;
 - rig: the right elbow selected, bent, and its weights as a heat map (the gizmo's arrows move it,
   its rings bend it);
-- live: its default source, the sample sequence of ``sample_data/sequence``, paused once four frames
+- live: its default source, the sample walk of ``sample_data/walk``, paused once four frames
   have fitted well and the one shape is in: the point cloud, the fitted goat, the six measurements
   in 3D and the panel with the running medians, the export and why "Save to herd" is off;
 - studio: the sample dataset (without its RGBD views), its first scan registered with the full
@@ -114,7 +114,7 @@ def rig_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
 
 
 def live_pictures(browser: Browser, work: Path, out: Path) -> list[Path]:
-    """The live view paused once four frames of its default source, the sample sequence, have fitted well."""
+    """The live view paused once four frames of its default source, the sample walk, have fitted well."""
     goat = GoatModel.load(DEFAULT_MODEL_PATH)
     with contextlib.closing(Served(browser)) as served:
         # Every frame fitted in turn: the same picture on any machine, with a few good fits and the

@@ -5,7 +5,10 @@ Walks:
 
 - the shipped 12-frame sample walk (``sample_data/sequence``; truth: its measurements);
 - the single-view benchmark's 30-frame walks (``bench_rgbd.py``'s in-family row for walking: does of
-  herd seed 10, a side and an oblique camera each; truth: the posed surface and the measurements).
+  herd seed 10, a side and an oblique camera each; truth: the posed surface and the measurements),
+  and again every ``--pace``-th frame with the frames' times, as the live app fits them;
+- a held-out goat nobody here made walking by her own animation ("Goat+motions" by Pablo444,
+  CC-BY 4.0; truth: her surface without the horns), every frame and every ``--pace``-th.
 
 Each walk is fitted as ``goatlab fit-rgbd`` does (:func:`goatlab.fit.sequence.fit_frames`: the first
 frame cold, the others tracked, a lost track recovered from the last good pose, cold only when that
@@ -61,6 +64,7 @@ from goatlab.eval import metrics as M
 from goatlab.fit.observation import observe
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.sequence import fit_frames
+from goatlab.io.errors import GoatlabInputError
 from goatlab.measure.measurements import MEASUREMENT_KEYS
 from goatlab.model import GoatModel
 from goatlab.synth.herd import sample_herd
@@ -89,6 +93,7 @@ class WalkResult:
     cpu: list[float] = dataclasses.field(default_factory=list)
     tracked: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)  # chamfer, true chamfer, MAE
     cold: list[tuple[float, float, float]] = dataclasses.field(default_factory=list)  # cold fits of the same frames
+    cold_refused: list[str] = dataclasses.field(default_factory=list)  # those frames a cold fit refused, and why
 
 
 SPLIT = ("segmentation", "fit", "measurements")
@@ -100,13 +105,20 @@ def accuracy(fit, truth: Truth) -> tuple[float, float, float]:
     if truth.mesh is not None:
         mesh = trimesh.Trimesh(fit.posed_vertices, fit.faces, process=False)
         true = 0.5 * (M.scan_to_mesh(truth.mesh, mesh) + M.mesh_to_scan(mesh, truth.mesh))
-    mae = float(np.mean([abs(v - truth.measurements[k]) for k, v in fit.measurements.as_dict().items()]))
+    known = [(v, truth.measurements[k]) for k, v in fit.measurements.as_dict().items() if k in truth.measurements]
+    mae = float(np.mean([abs(v - t) for v, t in known])) if known else float("nan")
     return fit.metrics["chamfer"], true, mae
 
 
-def run_walk(fitter: FrameFitter, frames: Sequence[tuple[str, RGBDFrame, Truth]], cold_every: int) -> WalkResult:
+def run_walk(fitter: FrameFitter, frames: Sequence[tuple[str, RGBDFrame, Truth]], cold_every: int,
+             pace: int = 1) -> WalkResult:  # fmt: skip
+    """Fit a walk's frames as fit-rgbd does; ``pace`` P > 1: every P-th frame only, each with its
+    capture time at 30 frames a second, as the live app fits them (the tracker predicting the goat
+    across the frames left out)."""
+    frames = frames[::pace]
     res = WalkResult(frames=len(frames))
-    outcomes = fit_frames(((n, f) for n, f, _ in frames), fitter)
+    timed = pace > 1
+    outcomes = fit_frames(((n, f, True, i * pace / 30 if timed else None) for i, (n, f, _) in enumerate(frames)), fitter)
     for i, (name, frame, truth) in enumerate(frames):
         t, c = time.perf_counter(), time.thread_time()
         o = next(outcomes)
@@ -124,7 +136,10 @@ def run_walk(fitter: FrameFitter, frames: Sequence[tuple[str, RGBDFrame, Truth]]
         res.cpu.append(cpu)
         res.tracked.append(accuracy(o.fit, truth))
         if cold_every and i % cold_every == 0:
-            res.cold.append(accuracy(fitter.fit(observe(frame)), truth))
+            try:
+                res.cold.append(accuracy(fitter.fit(observe(frame)), truth))
+            except GoatlabInputError as e:  # the whole frame's segmentation refused it: a result here
+                res.cold_refused.append(f"{name}: {e}")
     return res
 
 
@@ -146,11 +161,14 @@ def report(label: str, results: Sequence[WalkResult]) -> None:
           f"mean over the tracked frames {len(wall) / sum(wall):.1f} wall")  # fmt: skip
     print(f"  cold restarts per 100 frames: {100 * cold / n:.1f}; recoveries per 100 frames: "
           f"{100 * starts.count('recovered') / n:.1f}")  # fmt: skip
+    for refusal in (x for r in results for x in r.cold_refused):
+        print(f"  a cold fit of the same frame refused: {refusal}")
     for what, rows in (("tracked", [x for r in results for x in r.tracked]), ("cold, same frames", [x for r in results for x in r.cold])):
         if rows:
             a = np.array(rows)
             true = f", true {np.nanmean(a[:, 1]):.2f}" if np.isfinite(a[:, 1]).any() else ""
-            print(f"  {what} ({len(rows)}): chamfer observed {a[:, 0].mean():.2f}{true} mm; measurement MAE {a[:, 2].mean():.1f} mm")
+            mae = f"; measurement MAE {np.nanmean(a[:, 2]):.1f} mm" if np.isfinite(a[:, 2]).any() else ""
+            print(f"  {what} ({len(rows)}): chamfer observed {a[:, 0].mean():.2f}{true} mm{mae}")
 
 
 def sample_walk() -> list[tuple[str, RGBDFrame, Truth]]:
@@ -160,6 +178,22 @@ def sample_walk() -> list[tuple[str, RGBDFrame, Truth]]:
             doc = json.loads((SAMPLE / named.name / "gt" / "measurements.json").read_text())
             rows.append((named.name, named.frame, Truth({k: doc[k] for k in MEASUREMENT_KEYS})))
     return rows
+
+
+def pablo_walk(frames: int, seed: int) -> list[tuple[str, RGBDFrame, Truth]] | None:
+    """A goat nobody here made ("Goat+motions" by Pablo444, CC-BY 4.0,
+    :mod:`goatlab.synth.gltf_goat`) walking by her own walk animation, ``frames`` frames at 30 a
+    second past a side camera drawn from ``seed``, through the project's sensor model; truth: her
+    surface without the horns (no measurements: the file has none). None without the third-party data."""
+    from goatlab.synth.gltf_goat import GLTF_GOAT_DATA, gltf_goat_cases, load_gltf_goat
+
+    if not GLTF_GOAT_DATA.is_dir():
+        return None
+    goat = load_gltf_goat()
+    duration = goat.duration("walk")
+    shares = [(i / 30.0) % duration / duration for i in range(frames)]
+    cases = gltf_goat_cases(goat, seed, ("side",), {"walk": shares})
+    return [(f"{i:03d}", c.view.frame, Truth({}, c.gt_mesh_no_horns)) for i, c in enumerate(cases)]
 
 
 def synthetic_walks(model: GoatModel, count: int, frames: int, seed: int) -> list[list[tuple[str, RGBDFrame, Truth]]]:
@@ -246,6 +280,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--walks", type=int, default=4, help="synthetic 30-frame walks (two per doe: side, oblique)")
     ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--pace", type=int, default=3, help="the live pace's rows fit every P-th frame, timed")
+    ap.add_argument("--pablo-frames", type=int, default=60, help="frames of the held-out goat's walk (0: none)")
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--cold-every", type=int, default=10, help="fit every N-th tracked frame cold too (0: none)")
     ap.add_argument("--fps", type=float, default=30.0, help="the sensor rate the live app is fed at")
@@ -270,6 +306,14 @@ def main() -> None:
     walks = synthetic_walks(model, args.walks, args.frames, args.seed)
     report(f"synthetic walks ({args.walks} x {args.frames} frames, herd seed {args.seed})",
            [run_walk(fitter, w, args.cold_every) for w in walks])  # fmt: skip
+    if args.walks:
+        report(f"synthetic walks, every {args.pace}rd frame (the live app's pace, the frames timed)",
+               [run_walk(fitter, w, 0, args.pace) for w in walks])  # fmt: skip
+    pablo = pablo_walk(args.pablo_frames, args.seed) if args.pablo_frames else None
+    if pablo is not None:
+        label = f"held-out goat walking ({len(pablo)} frames, Goat+motions by Pablo444, CC-BY 4.0, side camera)"
+        report(label, [run_walk(fitter, pablo, args.cold_every)])
+        report(f"{label}, every {args.pace}rd frame", [run_walk(fitter, pablo, 0, args.pace)])
     if not args.no_app:
         from goatlab.synth.single_view import SyntheticWalk
 

@@ -52,15 +52,14 @@ def test_lead_counts_the_intervals_since_the_last_fit(two_fits) -> None:
 
 def test_the_window_moves_on_across_the_line_of_sight(two_fits) -> None:
     before, last = two_fits
-    assert ahead(last, before, 2 / 30) is last  # the sensor's next frame: the margin covers its move
-    assert ahead(last, before, None) is last and ahead(last, None, 4 / 30) is last  # no time, no motion
-    moved = ahead(last, before, 4 / 30)  # two frames dropped: three intervals on
+    assert ahead(last, before, 1.0) is last  # a frame that follows: the margin covers its move
+    moved = ahead(last, before, 3.0)
     shift = moved.posed_vertices - last.posed_vertices
     assert np.allclose(shift, shift[0])  # the whole surface moved as one
     step = (last.params.transl[0] - before.params.transl[0]).double().numpy()
     ray = last.centroid / np.linalg.norm(last.centroid)
     across = step - (step @ ray) * ray
-    assert np.allclose(shift[0], 3 * across) and abs(shift[0] @ ray) < 1e-9  # none of it in depth
+    assert np.allclose(shift[0], 2 * across) and abs(shift[0] @ ray) < 1e-9  # two intervals more, none in depth
 
 
 @needs_sequence

@@ -235,7 +235,7 @@ class FrameFitter:
         if last is not None and follows:
             frames_ahead = lead(last, before, time_s)
             try:
-                obs = observe_near(frame, ahead(last, before, time_s), keypoints)
+                obs = observe_near(frame, ahead(last, before, frames_ahead), keypoints)
             except SourceFault:
                 raise
             except GoatlabInputError:  # the goat left the window: look for it in the whole frame

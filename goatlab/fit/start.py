@@ -13,7 +13,6 @@ from scipy.spatial.transform import Rotation
 from torch import Tensor
 
 from goatlab import tolerances as tol
-from goatlab.capture.pacing import SENSOR_FPS
 from goatlab.fit.optimise import FitParams
 from goatlab.fit.result import RGBDFit
 from goatlab.fit.rig_observation import AnyObservation, RigObservation
@@ -107,8 +106,8 @@ def initial_params(
 
 
 MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a tracking step is started ahead by
-# A prediction goes at most this many of the last fit-to-fit intervals ahead: a live view that
-# dropped frames extrapolates the walk that far, and no farther after a long stall.
+# A prediction goes at most this many of the last frame-to-frame intervals ahead: a live view that
+# dropped frames extrapolates the walk that far; past it (a long stall) the goat is looked for afresh.
 MAX_LEAD = 4.0
 
 
@@ -127,27 +126,20 @@ def lead(last: RGBDFit, before: RGBDFit | None, now_s: float | None) -> float:
     return float(min((now_s - last.time_s) / interval, MAX_LEAD))
 
 
-def ahead(last: RGBDFit, before: RGBDFit | None, now_s: float | None) -> RGBDFit:
-    """``last`` moved on by her root's move from ``before`` to ``last`` scaled to the time from
-    ``last``'s frame to ``now_s`` (metres, the fit's frame; up to :data:`MAX_LEAD` intervals): where
-    the tracking window (:func:`goatlab.fit.observation.observe_tracked`) is drawn round after frames
-    were dropped (a live view fitting one frame in several). ``last`` itself for the sensor's next
-    frame (:data:`goatlab.capture.pacing.SENSOR_FPS`: the window's margin covers that move), or where
-    a time or the motion is unknown.
+def ahead(last: RGBDFit, before: RGBDFit | None, lead_frames: float) -> RGBDFit:
+    """``last`` moved on by ``lead_frames`` less one times its root's move since ``before`` (metres,
+    the fit's frame): where the tracking window (:func:`goatlab.fit.observation.observe_tracked`) is
+    drawn round, its margin covering one frame's move and the shift the rest (a live view that dropped
+    frames). ``last`` itself for a frame that follows it (or without a move).
 
     A single camera's move keeps only its part across the line of sight (to ``last``'s points'
     centroid): the window's depth is wide (:data:`goatlab.fit.observation.TRACK_WINDOW_M`), and a
-    fit's drift in depth (what one view sees least) would otherwise carry the window with it.
-    Measured on the benchmark's four synthetic walks (error against the true surface): fitted every
-    third frame (the live pace), 5 recoveries and 7.65 mm without a shift, 1 and 7.07 mm with the
-    whole move across the line of sight, 3 and 7.74 mm with the move less a frame's; fitted every
-    frame, 6.09 mm without, 6.54 mm with a frame's move (so none there)."""
-    if before is None or now_s is None or last.time_s is None or before.time_s is None:
+    fit's drift in depth (what one view sees least) would otherwise carry the window with it. Measured
+    on the benchmark's four synthetic walks: error against the true surface 7.1 mm with the whole
+    move, 6.5 with its part across, 6.0 without any (as before the prediction; one frame each)."""
+    if before is None or lead_frames <= 1:
         return last
-    interval, since = last.time_s - before.time_s, now_s - last.time_s
-    if interval <= 0 or since < 1.5 / SENSOR_FPS:  # the next frame (or none later): no frame dropped
-        return last
-    move = min(since / interval, MAX_LEAD) * (last.params.transl[0] - before.params.transl[0]).detach().double().numpy()
+    move = (lead_frames - 1) * (last.params.transl[0] - before.params.transl[0]).detach().double().numpy()
     if last.rig is None:
         ray = last.centroid / max(float(np.linalg.norm(last.centroid)), tol.DEGENERATE)
         move = move - (move @ ray) * ray

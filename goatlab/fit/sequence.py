@@ -132,7 +132,7 @@ def fit_frames(
             a frame (no goat in view, too few pixels) is that frame's outcome.
     """
     last: RGBDFit | None = None
-    before: RGBDFit | None = None  # the fit before last, when last was tracked from it
+    before: RGBDFit | None = None  # the fit before last, when last followed it (tracked or recovered, no seam)
     anchor = np.inf  # chamfer (mm) of the last cold fit
     for name, frame, *extra in frames:
         kp = keypoints(frame) if keypoints is not None else None

@@ -80,6 +80,7 @@ def test_live_loops_recovers_at_the_seam_and_exports(model_data, served, tmp_pat
     wait_for(lambda: app.outcomes >= 5, 300, "the walk's second pass", every=0.1)
     app.set_playing(False)
     wait_for(lambda: not app.player.playing, 30, "the pause")
+    app.close()  # the fitting thread ends after the frame in flight at the pause: the session stays as read
     assert app.passes >= 2 and app.starts["cold"] == 1  # the first frame only
     assert app.seams["recovered"] == 1 and app.seams["cold"] == 0
     assert [r["frame"] for r in app.rows[:5]] == ["frame_000", "frame_001", "frame_002", "frame_000", "frame_001"]
@@ -94,7 +95,6 @@ def test_live_loops_recovers_at_the_seam_and_exports(model_data, served, tmp_pat
         path = write_session(tmp_path / f"s{suffix}", session)
         assert read_session(path) == session  # the same numbers, exactly
         assert app.gui.download(None, suffix) == path.read_text()  # what the panel's button sends
-    app.close()
     assert read_session(export) == app.session()  # --export: written when the app stops
     with pytest.raises(GoatlabInputError, match="session.txt: a session is written as .csv or .json"):
         write_session(tmp_path / "session.txt", session)

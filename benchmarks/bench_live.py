@@ -59,6 +59,7 @@ import torch
 import trimesh
 
 from goatlab.capture.frames import RGBDFrame
+from goatlab.capture.pacing import SENSOR_FPS
 from goatlab.capture.sources import open_source
 from goatlab.eval import metrics as M
 from goatlab.fit.observation import observe
@@ -118,7 +119,8 @@ def run_walk(fitter: FrameFitter, frames: Sequence[tuple[str, RGBDFrame, Truth]]
     frames = frames[::pace]
     res = WalkResult(frames=len(frames))
     timed = pace > 1
-    outcomes = fit_frames(((n, f, True, i * pace / 30 if timed else None) for i, (n, f, _) in enumerate(frames)), fitter)
+    outcomes = fit_frames(((n, f, True, i * pace / SENSOR_FPS if timed else None) for i, (n, f, _) in enumerate(frames)),
+                          fitter)  # fmt: skip
     for i, (name, frame, truth) in enumerate(frames):
         t, c = time.perf_counter(), time.thread_time()
         o = next(outcomes)
@@ -191,7 +193,7 @@ def pablo_walk(frames: int, seed: int) -> list[tuple[str, RGBDFrame, Truth]] | N
         return None
     goat = load_gltf_goat()
     duration = goat.duration("walk")
-    shares = [(i / 30.0) % duration / duration for i in range(frames)]
+    shares = [(i / SENSOR_FPS) % duration / duration for i in range(frames)]
     cases = gltf_goat_cases(goat, seed, ("side",), {"walk": shares})
     return [(f"{i:03d}", c.view.frame, Truth({}, c.gt_mesh_no_horns)) for i, c in enumerate(cases)]
 
@@ -307,13 +309,13 @@ def main() -> None:
     report(f"synthetic walks ({args.walks} x {args.frames} frames, herd seed {args.seed})",
            [run_walk(fitter, w, args.cold_every) for w in walks])  # fmt: skip
     if args.walks:
-        report(f"synthetic walks, every {args.pace}rd frame (the live app's pace, the frames timed)",
+        report(f"synthetic walks, 1 frame in {args.pace} (the live app's pace, the frames timed)",
                [run_walk(fitter, w, 0, args.pace) for w in walks])  # fmt: skip
     pablo = pablo_walk(args.pablo_frames, args.seed) if args.pablo_frames else None
     if pablo is not None:
         label = f"held-out goat walking ({len(pablo)} frames, Goat+motions by Pablo444, CC-BY 4.0, side camera)"
         report(label, [run_walk(fitter, pablo, args.cold_every)])
-        report(f"{label}, every {args.pace}rd frame", [run_walk(fitter, pablo, 0, args.pace)])
+        report(f"{label}, 1 frame in {args.pace}", [run_walk(fitter, pablo, 0, args.pace)])
     if not args.no_app:
         from goatlab.synth.single_view import SyntheticWalk
 

@@ -5,8 +5,6 @@ frame (:class:`goatlab.capture.pacing.LatestFrames`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from browser import wait_for
@@ -17,17 +15,15 @@ from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.sequence import fit_frames
 from goatlab.fit.start import MAX_LEAD, ahead, lead
 from goatlab.model import GoatModel
-
-SEQUENCE = Path(__file__).resolve().parents[1] / "sample_data" / "sequence"
-needs_sequence = pytest.mark.skipif(not SEQUENCE.is_dir(), reason="no sample walk in this install")
+from goatlab.ui.live_source import SAMPLE_SEQUENCE
 
 
 @pytest.fixture(scope="module")
 def walk(model_data) -> tuple[FrameFitter, list]:
     """The fitter and the sample sequence's frames (name, frame)."""
-    if not SEQUENCE.is_dir():
-        pytest.skip("no sample walk in this install")
-    with open_source(str(SEQUENCE)) as source:
+    if SAMPLE_SEQUENCE is None or not SAMPLE_SEQUENCE.is_dir():
+        pytest.skip("no sample sequence in this install")
+    with open_source(str(SAMPLE_SEQUENCE)) as source:
         frames = [(n.name, n.frame) for n in source]
     return FrameFitter(GoatModel(model_data)), frames
 
@@ -62,7 +58,6 @@ def test_the_window_moves_on_across_the_line_of_sight(two_fits) -> None:
     assert np.allclose(shift[0], 2 * across) and abs(shift[0] @ ray) < 1e-9  # two intervals more, none in depth
 
 
-@needs_sequence
 def test_a_frame_after_dropped_ones_is_tracked_where_the_times_say(walk) -> None:
     """Nine frames dropped after the second: with the frames' times the goat is looked for where she
     walked to and tracked; without them, one frame's move on, the window misses her and she is

@@ -210,13 +210,14 @@ class FrameFitter:
         (a looped source's seam): the goat is looked for in the whole frame and re-placed from
         ``last`` (a recovery: a tracking step from ``last`` moved to the goat's points and a second
         from where it stopped, then, if that is lost, :meth:`recover`), fitted cold only when that is
-        lost by :data:`RECOVERY_MARGIN_MM`. So is a goat that left the window round ``last``, or that tracking in that window lost
-        (she walked on while a slow fit ran, as live).
+        lost by :data:`RECOVERY_MARGIN_MM`. So is a goat that left the window round ``last``, or that
+        tracking in that window lost (she walked on while a slow fit ran, as live).
 
         ``time_s``: the frame's capture time (seconds, the source's clock; the fit keeps it as its
         ``time_s``). With ``before``, the goat is looked for and the step started as far ahead of
-        ``last`` as the time since it says (:func:`goatlab.fit.start.lead`: a live view that dropped
-        frames predicts her farther on); without a time, one frame's move ahead.
+        ``last`` as the time since it says (:func:`goatlab.fit.start.lead`, :func:`goatlab.fit.start.ahead`:
+        a live view that dropped frames predicts her farther on); without a time, the step starts one
+        interval's move ahead and the window stays round ``last``.
 
         Raises:
             GoatlabInputError: the frame refused by :func:`goatlab.fit.observation.observe` (no goat

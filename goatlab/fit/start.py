@@ -106,8 +106,8 @@ def initial_params(
 
 
 MOTION_CARRY = 1.0  # the share of the last frame-to-frame pose change a tracking step is started ahead by
-# A prediction goes at most this many of the last frame-to-frame intervals ahead: a live view that
-# dropped frames extrapolates the walk that far; past it (a long stall) the goat is looked for afresh.
+# A prediction goes at most this many of the last fit-to-fit intervals ahead: a live view that
+# dropped frames extrapolates the walk that far, and no farther after a long stall.
 MAX_LEAD = 4.0
 
 

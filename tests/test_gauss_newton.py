@@ -1,5 +1,5 @@
-"""The Gauss-Newton pose step: its closed-form Jacobians against finite differences, its gradient
-against autograd's, and the stage files that choose it."""
+"""The Gauss-Newton pose step: its closed-form Jacobians against finite differences, and the stage files
+that choose it (its gradient against autograd's: test_pose_energy.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import torch
 
 from goatlab.fit import gauss_newton as G
 from goatlab.fit.optimise import FitParams
+from goatlab.fit.pose_energy import PoseModel
 from goatlab.fit.stages import SINGLE_VIEW_PARAMETERS, SINGLE_VIEW_TERMS, SOLVERS, STAGES_FORMAT, Stage, read_stage_file
 from goatlab.fit.subset import SubsetGoat, spread_vertices
 from goatlab.io.errors import GoatlabInputError
@@ -42,9 +43,10 @@ def test_jacobians_match_finite_differences(posed):
     parents = tuple(int(q) for q in goat.parents)
     transforms = out.transforms[0].numpy()
     ids = np.arange(len(goat.vertex_ids))
-    jac_v = G.vertex_jacobian(goat, out, p, ids)
-    jac_j = G.joint_jacobian(goat, out)
-    dtheta = G.pose_jacobian(p, transforms, parents)
+    posed = PoseModel(goat, p).pose(p)
+    jac_v = G.vertex_jacobian(goat, posed, ids)
+    jac_j = G.joint_jacobian(posed, parents)
+    dtheta = G.pose_jacobian(posed.theta, transforms, parents)
     step = np.random.default_rng(0).normal(0, 1e-6, jac_v.shape[2])
     moved = forward(goat, G.apply_step(p, step, transforms, parents))
     dv = (moved.vertices - out.vertices)[0].numpy()

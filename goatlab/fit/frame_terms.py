@@ -233,8 +233,11 @@ class FrameTerms:
 
     def refresh(self, out: SubsetOutput, stage: Stage) -> None:
         """Visibility, correspondences and contour pairs of every view for the current pose."""
-        v = out.vertices[0].detach().numpy().astype(float)
-        n = out.normals[0].detach().numpy().astype(float)
+        self.refresh_at(out.vertices[0].detach().numpy().astype(float), out.normals[0].detach().numpy().astype(float),
+                        stage)  # fmt: skip
+
+    def refresh_at(self, v: np.ndarray, n: np.ndarray, stage: Stage) -> None:
+        """:meth:`refresh` at the subset's vertices ``v`` and unit normals ``n`` (n, 3), fit frame."""
         for view in self.views:
             view.refresh(v, n, stage)
         self.s2m = concat_pairs([view.s2m for view in self.views])

@@ -59,7 +59,7 @@ def run_frame_stage(
     """One stage of a single-view fit on ``goat``'s subset, by the stage's solver (Adam:
     :func:`goatlab.fit.optimise.run_stage`; Gauss-Newton: :func:`goatlab.fit.gauss_newton.run_gauss_newton`)."""
     if stage.solver == "gauss_newton":
-        return run_gauss_newton(goat, forward, params, stage, terms, callback)
+        return run_gauss_newton(goat, params, stage, terms, callback)
     return run_stage(forward, params, stage, terms, callback)
 
 

@@ -72,6 +72,16 @@ class SubsetGoat:
             self._detail_dirs = self.model.detail_dirs[torch.as_tensor(self.vertex_ids)]
         return self._detail_dirs
 
+    def rest_shape(self, betas: Tensor, detail: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """(B, n, 3) the shaped rest surface (the detail's offsets in) and (B, J, 3) the rest joints, as
+        :func:`goatlab.model.lbs.lbs` shapes them before posing (betas (B, K'), ``detail`` (B, M))."""
+        k = betas.shape[1]
+        rest = self.v_template[None].to(betas.dtype) + L.blend_shapes(betas, self.shapedirs[:, :, :k].to(betas.dtype))
+        joints = self.j_template[None].to(betas.dtype) + L.blend_shapes(betas, self.j_dirs[:, :, :k].to(betas.dtype))
+        if detail is not None:
+            rest = rest + L.blend_shapes(detail.to(betas.dtype), self.detail_dirs.to(betas.dtype))
+        return rest, joints
+
     def __call__(self, betas: Tensor, pose: Tensor, transl: Tensor, scale: Tensor,
                  detail: Tensor | None = None) -> SubsetOutput:  # fmt: skip
         """Like :meth:`GoatModel.forward` (betas (B, K'), pose (B, J, 3), transl (B, 3), scale (B, 1));

@@ -82,10 +82,12 @@ def test_live_loops_recovers_at_the_seam_and_exports(model_data, served, tmp_pat
     wait_for(lambda: not app.player.playing, 30, "the pause")
     app.close()  # the fitting thread ends after the frame in flight at the pause: the session stays as read
     assert app.passes >= 2 and app.starts["cold"] == 1  # the first frame only
-    assert app.seams["recovered"] == 1 and app.seams["cold"] == 0
+    # every seam recovered, none cold (fits a few tens of ms long may reach a third pass before the pause)
+    seams = app.seams["recovered"]
+    assert seams >= 1 and sum(app.seams.values()) == seams
     assert [r["frame"] for r in app.rows[:5]] == ["frame_000", "frame_001", "frame_002", "frame_000", "frame_001"]
     assert [r["start"] for r in app.rows[2:4]] == ["tracked", "recovered"]
-    assert "where it starts again: 1 recovered, 0 cold" in app.gui.quality.content
+    assert f"where it starts again: {seams} recovered, 0 cold" in app.gui.quality.content
     assert app.gui.save.disabled and "--herd HERD.sqlite" in app.gui.herd_note.content  # why it is off
 
     session = app.session()

@@ -1,7 +1,7 @@
 """Tracking a goat across dropped frames: the frames' times say how far she walked since the last fit
 (:func:`goatlab.fit.start.lead`), the tracking window is drawn that far on (:func:`goatlab.fit.start.ahead`),
-a live sensor stamps the frames of a source without a clock and carries a dropped seam to the next
-frame (:class:`goatlab.capture.pacing.LatestFrames`)."""
+a live sensor stamps the frames of a source without a clock, carries a dropped seam to the next
+frame and reads ahead the frame the fit will take (:class:`goatlab.capture.pacing.LatestFrames`)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from browser import wait_for
 
-from goatlab.capture.pacing import LatestFrames
+from goatlab.capture.pacing import LatestFrames, will_be_taken
 from goatlab.capture.sources import NamedFrame, open_source
 from goatlab.fit.rgbd import FrameFitter
 from goatlab.fit.sequence import fit_frames
 from goatlab.fit.start import MAX_LEAD, ahead, lead
+from goatlab.io.errors import GoatlabInputError
 from goatlab.model import GoatModel
 from goatlab.ui.live_source import SAMPLE_SEQUENCE
 
@@ -88,3 +89,42 @@ def test_the_sensor_stamps_frames_without_a_clock_and_carries_a_dropped_seam(wal
     finally:
         sensor.close()
     assert kept.timestamp_s == 7.0  # a source's own clock is kept
+
+
+def test_a_frame_is_decoded_ahead_when_the_consumer_will_take_it() -> None:
+    """The sensor reads a lazily read frame ahead when the fit is waiting, or is due back (at its
+    quickest recent pace, 0.1 s) before the next frame (30 fps) arrives; not otherwise."""
+    takes = [0.0, 0.12, 0.22]  # quickest interval 0.1 s: due back at 0.32
+    assert will_be_taken(takes, 30.0, 0.30, waiting=False)  # the next frame (0.333) comes after
+    assert not will_be_taken(takes, 30.0, 0.25, waiting=False)  # the next frame (0.283) comes first
+    assert will_be_taken(takes, 30.0, 0.25, waiting=True)
+    assert not will_be_taken(takes[:1], 30.0, 0.30, waiting=False)  # no pace yet
+    assert not will_be_taken(takes, None, 0.30, waiting=False)  # a live camera's frames: no clock to go by
+
+
+def test_a_frame_that_fails_to_read_ahead_raises_in_the_consumer(walk) -> None:
+    """Read ahead or not, each frame is read once, and a frame that cannot be read raises where the
+    consumer reads it, with the source's message."""
+    frame = walk[1][0][1]
+    reads: list[str] = []
+
+    def load(name: str):
+        reads.append(name)
+        if name == "bad":
+            raise GoatlabInputError("bad/depth.png: truncated")
+        return frame
+
+    named = [NamedFrame("good", load=lambda: load("good")), NamedFrame("bad", load=lambda: load("bad"))]
+    sensor = LatestFrames(named[:1], fps=None)
+    try:
+        [taken] = list(sensor)
+    finally:
+        sensor.close()
+    assert taken.frame is frame and reads == ["good"]
+    sensor = LatestFrames(named[1:], fps=None)
+    try:
+        [taken] = list(sensor)
+        with pytest.raises(GoatlabInputError, match="bad/depth.png: truncated"):
+            _ = taken.frame
+    finally:
+        sensor.close()

@@ -8,6 +8,12 @@ growing lag behind the sensor. A frame from a source without a clock (frame fold
 with its arrival time (``timestamp_s``, :func:`time.monotonic`), so that the consumer knows how much
 time the dropped frames spanned (the tracker predicts the goat that far on); a frame that replaces one
 that did not follow the frame before it (a looped source's seam) does not follow either.
+
+A frame that is read lazily (a frame folder's PNGs, a recording's packets: :class:`NamedFrame`) is
+decoded by the reading thread when the consumer is expected to take it (:func:`will_be_taken`), so
+the decoding (12-19 ms for the sample walk's frames; OpenCV releases Python's lock) runs beside the
+fit instead of in front of it (the app on the walk: reading a taken frame 13 -> 1 ms, the median);
+the other frames are dropped unread, as before.
 """
 
 from __future__ import annotations
@@ -15,13 +21,28 @@ from __future__ import annotations
 import collections
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 from goatlab.capture.sources import NamedFrame
 from goatlab.closing import Closing
 
 SENSOR_FPS = 30.0  # the Azure Kinect's depth rate (NFOV unbinned): a recording is played at this
 RATE_WINDOW = 30  # arrivals whose times give the sensor rate shown
+PACE_WINDOW = 5  # the consumer's last takes whose intervals predict its next
+
+
+def will_be_taken(takes: Sequence[float], fps: float | None, arrived: float, waiting: bool) -> bool:
+    """Whether a consumer that took frames at ``takes`` (seconds, oldest first) is expected to take a
+    frame that arrived at ``arrived`` from a sensor at ``fps``: it is ``waiting``, or at its quickest
+    recent pace it comes back before the next frame arrives. The quickest interval, not the median:
+    a take that had to decode its frame itself was the longer, and a late guess made the next miss
+    too (on the sample walk at the app's pace the median alternated hits and misses)."""
+    if waiting:
+        return True
+    if not fps or len(takes) < 2:
+        return False
+    expected = takes[-1] + min(b - a for a, b in zip(takes, takes[1:]))
+    return arrived + 1.0 / fps >= expected
 
 
 class LatestFrames(Closing):
@@ -49,6 +70,8 @@ class LatestFrames(Closing):
         self._done = self._closed = False
         self._error: BaseException | None = None
         self._arrivals: collections.deque[float] = collections.deque(maxlen=RATE_WINDOW)
+        self._takes: collections.deque[float] = collections.deque(maxlen=PACE_WINDOW + 1)
+        self._waiting = self._decoding = False
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._read, name="sensor", daemon=True)
         self._thread.start()
@@ -68,13 +91,16 @@ class LatestFrames(Closing):
         """
         while True:
             with self._cond:
-                self._cond.wait_for(lambda: self._newest is not None or self._done)
+                self._waiting = True
+                self._cond.wait_for(lambda: (self._newest is not None and not self._decoding) or self._done)
+                self._waiting = False
                 frame, self._newest = self._newest, None
                 if frame is None:
                     if self._error is not None:
                         raise self._error
                     return
                 self.taken += 1
+                self._takes.append(time.monotonic())
             yield frame
 
     def close(self) -> None:
@@ -100,6 +126,11 @@ class LatestFrames(Closing):
                 if frame.timestamp_s is None:  # a source without a clock (frame folders): the sensor's
                     frame.timestamp_s = arrived
                 with self._cond:
+                    self._decoding = will_be_taken(list(self._takes), self.fps, arrived, self._waiting)
+                if self._decoding:
+                    self._decode(frame)
+                with self._cond:
+                    self._decoding = False
                     self.received += 1
                     if self._newest is not None:
                         self.dropped += 1
@@ -114,3 +145,12 @@ class LatestFrames(Closing):
             with self._cond:
                 self._done = True
                 self._cond.notify_all()
+
+    @staticmethod
+    def _decode(frame: NamedFrame) -> None:
+        """Read ``frame`` ahead of the consumer; a frame that fails to read is left to the consumer,
+        whose reading raises the error in its own thread."""
+        try:
+            _ = frame.frame
+        except Exception:  # noqa: BLE001 - raised again where the consumer reads it
+            return

@@ -67,9 +67,45 @@ def vertex_jacobian(goat: SubsetGoat, posed: Posed, ids: np.ndarray) -> np.ndarr
     y = posed.scale * ((rest @ rot).reshape(m, nj, 3) + a_rel[None, :, :3, 3]) + posed.transl  # (m, J, 3)
     anc = ancestry(subset_arrays(goat).parents)
     # a_j = sum_k w_k anc[k, j] y_k - (sum_k w_k anc[k, j]) p_j
-    wy = (w[:, :, None] * y).transpose(0, 2, 1)  # (m, 3, J)
-    a = (wy @ anc).transpose(0, 2, 1) - (w @ anc)[:, :, None] * posed.joints[None]  # (m, J, 3)
+    wy = (w[:, :, None] * y).transpose(0, 2, 1).reshape(3 * m, nj)  # (3m, J): one product, not m small ones
+    a = (wy @ anc).reshape(m, 3, nj).transpose(0, 2, 1) - (w @ anc)[:, :, None] * posed.joints[None]  # (m, J, 3)
     return skew_jacobian(a)
+
+
+def bone_moments(goat: SubsetGoat, posed: Posed, ids: np.ndarray, points: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """(J, 3) per bone ``k``, the sum over the vertices ``ids`` (m,) of ``w_k (R_k p) x q``: each
+    rest-frame ``points`` (m, 3) turned by the bone's skinning rotation, crossed with ``vectors``
+    (m, 3), weighted by the vertex's skinning weight (the components written out: np.cross and
+    einsum over (m, J, 3) took 6 ms)."""
+    a = subset_arrays(goat)
+    nj = len(a.parents)
+    rot = posed.transforms[:, :3, :3].transpose(2, 0, 1).reshape(3, 3 * nj)
+    c = (points @ rot).reshape(len(ids), nj, 3)  # R_k p
+    w = a.weights[ids]
+    qx, qy, qz = vectors[:, 0, None], vectors[:, 1, None], vectors[:, 2, None]
+    return np.stack([((c[:, :, 1] * qz - c[:, :, 2] * qy) * w).sum(axis=0),
+                     ((c[:, :, 2] * qx - c[:, :, 0] * qz) * w).sum(axis=0),
+                     ((c[:, :, 0] * qy - c[:, :, 1] * qx) * w).sum(axis=0)], axis=1)  # fmt: skip
+
+
+def vertex_gradient(goat: SubsetGoat, posed: Posed, grad_vertices: np.ndarray) -> np.ndarray:
+    """(3 + 3J,) the step's gradient of a loss whose gradient per vertex is ``grad_vertices`` (n, 3),
+    without the vertices' Jacobian: ``sum_v J_v^T g_v`` is ``sum g_v`` for the move and, for joint
+    ``j``'s turn, ``sum_v a_vj x g_v = sum_{k under j} (s M_k + (s t_k + T) x G_k) - p_j x sum_{k under
+    j} G_k`` with ``M_k = sum_v w_vk (R_k x_v) x g_v`` and ``G_k = sum_v w_vk g_v`` (a tenth of the
+    Jacobian's time)."""
+    a = subset_arrays(goat)
+    ids = np.flatnonzero(grad_vertices.any(axis=1))
+    g = grad_vertices[ids]
+    anc = ancestry(a.parents)
+    moments = bone_moments(goat, posed, ids, posed.rest[ids], g)
+    pull = a.weights[ids].T @ g  # (J, 3) G_k
+    carried = posed.scale * posed.transforms[:, :3, 3] + posed.transl  # s t_k + T
+    per_bone = posed.scale * moments + np.cross(carried, pull)
+    out = np.zeros(3 + 3 * len(a.parents))
+    out[:3] = g.sum(axis=0)
+    out[3:] = (anc.T @ per_bone - np.cross(posed.joints, anc.T @ pull)).ravel()
+    return out
 
 
 def normal_gradient(goat: SubsetGoat, posed: Posed, grad_normals: np.ndarray) -> np.ndarray:
@@ -79,22 +115,12 @@ def normal_gradient(goat: SubsetGoat, posed: Posed, grad_normals: np.ndarray) ->
     its component across ``n`` over ``|m|``."""
     a = subset_arrays(goat)
     ids = np.flatnonzero(grad_normals.any(axis=1))
-    nj = len(a.parents)
-    out = np.zeros(3 + 3 * nj)
+    out = np.zeros(3 + 3 * len(a.parents))
     if not len(ids):
         return out
     n, g = posed.normals[ids], grad_normals[ids]
     q = (g - (g * n).sum(axis=1, keepdims=True) * n) / posed.normal_length[ids, None]  # (m, 3)
-    rot = posed.transforms[:, :3, :3].transpose(2, 0, 1).reshape(3, 3 * nj)
-    c = (a.rest_normals[ids] @ rot).reshape(len(ids), nj, 3)  # R_k n0, each bone's turn of each normal
-    w = a.weights[ids]
-    # sum over the vertices of w_k (R_k n0 x q), per bone k (components written out: np.cross and
-    # einsum over (m, J, 3) took 6 ms), then summed over each joint's subtree.
-    qx, qy, qz = q[:, 0, None], q[:, 1, None], q[:, 2, None]
-    per_bone = np.stack([((c[:, :, 1] * qz - c[:, :, 2] * qy) * w).sum(axis=0),
-                         ((c[:, :, 2] * qx - c[:, :, 0] * qz) * w).sum(axis=0),
-                         ((c[:, :, 0] * qy - c[:, :, 1] * qx) * w).sum(axis=0)], axis=1)  # (J, 3)
-    out[3:] = (ancestry(a.parents).T @ per_bone).ravel()
+    out[3:] = (ancestry(a.parents).T @ bone_moments(goat, posed, ids, a.rest_normals[ids], q)).ravel()
     return out
 
 
@@ -164,30 +190,24 @@ def collision_curvature(c: Contacts, jac_v: np.ndarray, jac_j: np.ndarray, weigh
     return rows.T @ rows
 
 
-
-
 def step_system(goat: SubsetGoat, posed: Posed, ev: Evaluation, dtheta: np.ndarray, stage: Stage
                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """The loss's gradient (3 + 3J,) and Gauss-Newton matrix (3 + 3J, 3 + 3J) in the step's
     coordinates, from ``stage``'s :class:`~goatlab.fit.pose_energy.Evaluation` with its derivatives at
     ``posed``; ``dtheta`` (J, 3, 3) the local axis-angles' change per step (:func:`pose_jacobian`)."""
     parents = subset_arrays(goat).parents
-    moved = ev.grad_vertices.any(axis=1) | ev.hess_vertices.any(axis=(1, 2))
+    grad = vertex_gradient(goat, posed, ev.grad_vertices) + normal_gradient(goat, posed, ev.grad_normals)
     touch = ev.touch
-    if touch is not None:
-        moved[touch.vertex] = True
-    ids = np.flatnonzero(moved)
-    jac = vertex_jacobian(goat, posed, ids)  # (m, 3, P), one for the gradient and the curvature
-    p = jac.shape[2]
-    grad = jac.reshape(-1, p).T @ ev.grad_vertices[ids].ravel()
-    grad += normal_gradient(goat, posed, ev.grad_normals)
     jac_j = joint_jacobian(posed, parents) if touch is not None else None
     if jac_j is not None:
-        grad += jac_j.reshape(-1, p).T @ ev.grad_joints.ravel()
+        grad += jac_j.reshape(-1, jac_j.shape[2]).T @ ev.grad_joints.ravel()
     grad[3:] += np.einsum("jab,ja->jb", dtheta, ev.grad_pose).ravel()  # (d theta / d delta)^T g
-    curved = np.flatnonzero(ev.hess_vertices[ids].any(axis=(1, 2)))
-    jc = jac[curved]
-    hj = ev.hess_vertices[ids[curved]] @ jc
+    curved = np.flatnonzero(ev.hess_vertices.any(axis=(1, 2)))
+    ids = curved if touch is None else np.union1d(curved, touch.vertex)
+    jac = vertex_jacobian(goat, posed, ids)  # (m, 3, P): the curvature's (the gradient needs none)
+    p = jac.shape[2]
+    jc = jac[np.searchsorted(ids, curved)]
+    hj = ev.hess_vertices[curved] @ jc
     hess = jc.reshape(-1, p).T @ hj.reshape(-1, p)
     if touch is not None and len(touch.vertex):
         hess += collision_curvature(touch, jac[np.searchsorted(ids, touch.vertex)], jac_j, stage.weight("collision"))

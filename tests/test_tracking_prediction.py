@@ -128,3 +128,20 @@ def test_a_frame_that_fails_to_read_ahead_raises_in_the_consumer(walk) -> None:
             _ = taken.frame
     finally:
         sensor.close()
+
+
+def test_a_seam_is_tracked_from_where_the_source_started(walk, monkeypatch) -> None:
+    """A looped source's seam goes back to the goat of its first frame: the seam is recovered by a
+    tracking step from that fit, in the window round it, without looking through the whole frame."""
+    import goatlab.fit.rgbd as rgbd
+
+    fitter, frames = walk
+    whole = []
+    observe_frame = rgbd.observe_frame
+    monkeypatch.setattr(rgbd, "observe_frame", lambda *a, **k: whole.append(1) or observe_frame(*a, **k))
+    looped = [(n, f, True, i / 30) for i, (n, f) in enumerate(frames[:4])] + [(frames[0][0], frames[0][1], False, 4 / 30)]
+    outcomes = list(fit_frames(looped, fitter))
+    assert [o.start for o in outcomes] == ["cold", "tracked", "tracked", "tracked", "recovered"]
+    assert len(whole) == 1  # the first frame's (cold) only: the seam looked in the window round frame 0's fit
+    seam, first = outcomes[-1].fit, outcomes[0].fit
+    assert seam.metrics["chamfer"] < first.metrics["chamfer"] + 2.0  # the same frame, fitted as well

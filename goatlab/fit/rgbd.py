@@ -197,6 +197,7 @@ class FrameFitter:
     def next_fit(
         self, frame: RGBDFrame | RigFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None = None,
         before: RGBDFit | None = None, follows: bool = True, time_s: float | None = None,
+        origin: RGBDFit | None = None,
     ) -> NextFit:  # fmt: skip
         """A sequence's next frame: tracked from ``last`` (the goat found near it,
         :func:`goatlab.fit.observation.observe_tracked`, and :meth:`track_step`); a lost track re-placed
@@ -219,33 +220,35 @@ class FrameFitter:
         a live view that dropped frames predicts her farther on); without a time, the step starts one
         interval's move ahead and the window stays round ``last``.
 
+        ``origin``: the fit of the frame the source started from (or started again from at its last
+        seam). At a seam the goat is first tracked from it, in the window round it: a looped source
+        starts again where she was when it started (a recovery, tens of milliseconds where the
+        whole frame's takes a tenth of a second to a few tenths); the whole frame's route when that
+        is lost.
+
         Raises:
             GoatlabInputError: the frame refused by :func:`goatlab.fit.observation.observe` (no goat
                 in view...).
         """
-        step = self._next_fit(frame, last, anchor_mm, keypoints, before, follows, time_s)
+        step = self._next_fit(frame, last, anchor_mm, keypoints, before, follows, time_s, origin)
         step.fit.time_s = time_s
         return step
 
     def _next_fit(
         self, frame: RGBDFrame | RigFrame, last: RGBDFit | None, anchor_mm: float, keypoints: Keypoints2D | None,
-        before: RGBDFit | None, follows: bool, time_s: float | None,
+        before: RGBDFit | None, follows: bool, time_s: float | None, origin: RGBDFit | None,
     ) -> NextFit:  # fmt: skip
-        t0 = time.perf_counter()
-        obs = None
         if last is not None and follows:
             frames_ahead = lead(last, before, time_s)
-            try:
-                obs = observe_near(frame, ahead(last, before, frames_ahead), keypoints)
-            except SourceFault:
-                raise
-            except GoatlabInputError:  # the goat left the window: look for it in the whole frame
-                obs = None
-            if obs is not None:
-                seen = time.perf_counter() - t0
-                fit = self.track_step(obs, last, before=before, lead_frames=frames_ahead)
-                if not lost(fit, anchor_mm):
-                    return NextFit(fit, obs, "tracked", seen)
+            step = self._track_near(frame, last, ahead(last, before, frames_ahead), anchor_mm, keypoints, before,
+                                    frames_ahead, "tracked")  # fmt: skip
+            if step is not None:
+                return step
+        if last is not None and not follows and origin is not None:
+            # a looped source's seam: the goat is back where she was when the source started
+            step = self._track_near(frame, origin, origin, anchor_mm, keypoints, None, 1.0, "recovered")
+            if step is not None:
+                return step
         if last is not None:  # a seam, a goat that left the window or that the window lost (she walked
             # on while a slow fit ran, as live, and the window holds part of her): the goat of the
             # whole frame, tracked from the last fit moved to where her points are now (a step, and a
@@ -267,6 +270,23 @@ class FrameFitter:
         t0 = time.perf_counter()
         obs = observe_frame(frame, keypoints)
         return NextFit(self.fit(obs), obs, "cold", time.perf_counter() - t0)
+
+    def _track_near(
+        self, frame: RGBDFrame | RigFrame, start: RGBDFit, window: RGBDFit, anchor_mm: float,
+        keypoints: Keypoints2D | None, before: RGBDFit | None, lead_frames: float, how: str,
+    ) -> NextFit | None:  # fmt: skip
+        """A tracking step from ``start`` in the window round ``window`` (:func:`observe_near`), as
+        ``how`` (the :class:`NextFit`'s start); None when the goat left the window or the step lost her."""
+        t0 = time.perf_counter()
+        try:
+            obs = observe_near(frame, window, keypoints)
+        except SourceFault:
+            raise
+        except GoatlabInputError:  # the goat left the window
+            return None
+        seen = time.perf_counter() - t0
+        fit = self.track_step(obs, start, before=before, lead_frames=lead_frames)
+        return None if lost(fit, anchor_mm) else NextFit(fit, obs, how, seen)
 
     def track_step(
         self, obs: AnyObservation, last: RGBDFit | FitParams, callback: Callback | None = None,

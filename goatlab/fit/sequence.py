@@ -117,8 +117,8 @@ def fit_frames(
     Args:
         frames: ``(name, frame)`` pairs, or ``(name, frame, follows)``: ``follows`` False where the
             frame does not follow the one before (a looped source's seam), so the goat is re-placed
-            from the last good fit (a recovery, :meth:`goatlab.fit.rgbd.FrameFitter.next_fit`)
-            instead of tracked; or ``(name, frame, follows, time_s)``: ``time_s`` the frame's capture
+            (a recovery, :meth:`goatlab.fit.rgbd.FrameFitter.next_fit`: tracked from the fit of the
+            frame the source started from, then re-placed from the last good fit) instead of tracked; or ``(name, frame, follows, time_s)``: ``time_s`` the frame's capture
             time (seconds, None: unknown), so that a frame that came after dropped ones is looked for
             farther on (:func:`goatlab.fit.start.lead`).
         fitter: the fitter (its model and stages).
@@ -134,13 +134,18 @@ def fit_frames(
     last: RGBDFit | None = None
     before: RGBDFit | None = None  # the fit before last, when last followed it (tracked or recovered, no seam)
     anchor = np.inf  # chamfer (mm) of the last cold fit
+    # The good fit of the frame the source started from, or started again from at the last seam (a
+    # looped source's goat goes back to it); none after a cold fit within a pass changed her shape.
+    origin: RGBDFit | None = None
+    started = False
     for name, frame, *extra in frames:
         kp = keypoints(frame) if keypoints is not None else None
         follows = extra[0] if extra else True
         if not follows:
             before = None  # no motion to extrapolate across a seam
         try:
-            step = fitter.next_fit(frame, last, anchor, kp, before, follows, extra[1] if len(extra) > 1 else None)
+            step = fitter.next_fit(frame, last, anchor, kp, before, follows, extra[1] if len(extra) > 1 else None,
+                                   origin)  # fmt: skip
         except SourceFault:
             raise  # every later frame would repeat it: the stream stops with its message
         except GoatlabInputError as e:
@@ -151,6 +156,10 @@ def fit_frames(
         if step.start == "cold":
             anchor = fit.metrics["chamfer"]
         good = fit if fit.quality["flag"] != "failed" else None
+        if not started or not follows:
+            origin, started = good, good is not None
+        elif step.start == "cold":
+            origin = None
         # the motion from last to this fit, to predict the next frame by (not across a seam)
         before, last = (last if step.start != "cold" and follows and good is not None else None), good
         if keyframes is not None:

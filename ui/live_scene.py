@@ -19,7 +19,7 @@ from goatlab.capture.rig_frames import RigFrame
 from goatlab.fit.result import RGBDFit
 from goatlab.measure.overlay import measurement_segments
 from goatlab.ui.common import look_at_box
-from goatlab.ui.overlays import draw_measurements, padded_box, remove_measurements
+from goatlab.ui.overlays import MeasureOverlay, padded_box
 
 if TYPE_CHECKING:
     from goatlab.ui.live import LiveApp
@@ -58,6 +58,7 @@ class LiveScene:
         self.view_box: tuple[np.ndarray, np.ndarray] | None = None  # the first goat's box, floor frame
         self.crop_box: tuple[np.ndarray, np.ndarray] | None = None  # the last goat's box, floor frame
         self._to_floor = np.eye(4)  # camera -> floor frame (4, 4), the last fit's floor
+        self._floor_sent: np.ndarray | None = None  # the floor frame /camera was last turned to
         self.frame: RGBDFrame | RigFrame | None = None  # the frame shown
         self.world = False  # drawn in a rig's world frame (a rig's capture shown)
         self.viewpoint = np.zeros(3)  # where the measurements' labels face: the camera (a rig's first), scene frame
@@ -66,6 +67,7 @@ class LiveScene:
         self.camera_frame = scene.add_frame("/camera", show_axes=False, wxyz=vtf.SO3.from_matrix(_UPRIGHT).wxyz)
         self.nodes = {n: scene.add_frame(f"/camera/{n}", show_axes=False) for n in ("points", "fit", "measures")}
         self.grid: viser.GridHandle | None = None
+        self.measures = MeasureOverlay(scene, "/camera/measures")
 
     def show(self, node: str, visible: bool) -> None:
         self.nodes[node].visible = visible
@@ -99,7 +101,7 @@ class LiveScene:
         scene = self.app.server.scene
         with self.app.server.atomic():
             if not self.world:  # the first capture: the scene turned to the rig's world, the cameras drawn
-                self.world, self._to_floor = True, np.eye(4)
+                self.world, self._to_floor, self._floor_sent = True, np.eye(4), np.eye(4)
                 self.camera_frame.wxyz, self.camera_frame.position = (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
                 self.viewpoint = next(iter(frame.cameras.values())).camera_to_world[:3, 3].copy()
                 for i, (name, cam) in enumerate(frame.cameras.items()):
@@ -124,9 +126,12 @@ class LiveScene:
         """Turn the scene so the fit's floor is z = 0 and +Z up; aim the browsers at the first goat."""
         server = self.app.server
         # a rig's fit is in its world frame already (floor z = 0)
-        to_floor = self._to_floor = np.eye(4) if fit.rig is not None else fit.ground.camera_to_floor()
-        self.camera_frame.wxyz = vtf.SO3.from_matrix(to_floor[:3, :3]).wxyz
-        self.camera_frame.position = tuple(to_floor[:3, 3])
+        to_floor = np.eye(4) if fit.rig is not None else fit.ground.camera_to_floor()
+        if self._floor_sent is None or not np.array_equal(to_floor, self._floor_sent):  # a tracked fit keeps
+            self.camera_frame.wxyz = vtf.SO3.from_matrix(to_floor[:3, :3]).wxyz  # the floor: nothing to send
+            self.camera_frame.position = tuple(to_floor[:3, 3])
+            self._floor_sent = to_floor
+        self._to_floor = to_floor
         goat = fit.posed_vertices @ to_floor[:3, :3].T + to_floor[:3, 3]
         lo, hi = goat.min(axis=0), goat.max(axis=0)
         self.crop_box = (lo, hi)
@@ -150,11 +155,11 @@ class LiveScene:
             ground = fit.ground  # labels on the side the camera (a rig's first) sees
             segments = measurement_segments(self.app.fitter.model.data, fit.posed_vertices, ground.normal,
                                             ground.offset, viewpoint=self.viewpoint)  # fmt: skip
-            draw_measurements(scene, "/camera/measures", segments, values)
+            self.measures.draw(segments, values)
 
     def clear_fit(self) -> None:
         """No goat and no measurements (a frame refused)."""
         scene = self.app.server.scene
         with self.app.server.atomic():
             scene.remove_by_name("/camera/fit/mesh")
-            remove_measurements(scene, "/camera/measures")
+            self.measures.remove()

@@ -92,6 +92,14 @@ def evenly(rows: np.ndarray, count: int) -> np.ndarray:
     return rows[:: max(1, -(-len(rows) // count))]
 
 
+def quick_tree(points: np.ndarray) -> cKDTree:
+    """A KD-tree of ``points`` (n, d) built for a few queries: unbalanced (the sliding midpoint rule)
+    and not compacted, the same nearest neighbours as scipy's default tree in about half the build
+    time (the 14,394 posed vertices 1.7 against 2.9 ms, a tracked frame's 20,000 points 2.8 against
+    4.8), queries as fast."""
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 def quick_frame_metrics(
     obs: DepthView, posed: np.ndarray, normals: np.ndarray, obs_tree: cKDTree
 ) -> dict[str, float]:
@@ -102,9 +110,7 @@ def quick_frame_metrics(
     tracked frame's 60-80), and the visible vertices' distance to the points likewise over at most
     :data:`QUICK_POINTS` of them. ``normals``: (N, 3) of ``posed``, unit."""
     points = evenly(obs.points, QUICK_POINTS)
-    # An unbalanced tree: built in half the time (1.9 against 3.6 ms for the 14,394 vertices), the
-    # same neighbours, queried once.
-    _, nearest = cKDTree(posed, balanced_tree=False, compact_nodes=False).query(points, workers=1)
+    _, nearest = quick_tree(posed).query(points, workers=1)
     s2m = np.abs(((points - posed[nearest]) * normals[nearest]).sum(axis=1))
     vis = visible_vertices(obs, posed, normals)
     m2s = obs_tree.query(evenly(posed[vis], QUICK_POINTS), workers=1)[0] if vis.any() else np.array([np.inf])
@@ -181,7 +187,7 @@ def rig_quick_metrics(
     nearest point of any view (``views``: name, view in its camera frame, (4, 4) world -> camera, and a
     KD-tree of the view's points in its camera frame)."""
     share = max(1, QUICK_POINTS // len(views))
-    posed_tree = cKDTree(posed, balanced_tree=False, compact_nodes=False)
+    posed_tree = quick_tree(posed)
     s2m, seen = [], np.zeros(len(posed), bool)
     for _, view, w2c, _ in views:
         points = evenly(view.points, share) @ w2c[:3, :3] - w2c[:3, :3].T @ w2c[:3, 3]  # camera -> world

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 from goatlab import tolerances as tol
-from goatlab.eval.frame_metrics import OCCLUDED_M
+from goatlab.eval.frame_metrics import OCCLUDED_M, quick_tree
 from goatlab.fit.losses import Pairs, geman_mcclure, nearest_pairs, pair_loss
 from goatlab.fit.observation import Observation
 from goatlab.fit.optimise import UNIT, FitParams
@@ -68,7 +68,7 @@ class ViewTerms:
         self.rotation = None if rotation is None else np.asarray(rotation, float)
         self.t = None if translation is None else torch.as_tensor(translation, dtype=dtype)
         self.translation = None if translation is None else np.asarray(translation, float)
-        self.tree = cKDTree(obs.points)
+        self.tree = quick_tree(obs.points)
         # The observed points and normals in the fit's frame (the pairs' targets).
         self.points, self.normals = self.to_fit_frame(obs.points), self.to_fit_frame(obs.normals, False)
         k = obs.intrinsics
@@ -137,7 +137,7 @@ class ViewTerms:
             qi, ti = nearest_pairs(v[frontal], n[frontal], self.tree, self.obs.normals, stage.max_distance)
             self.m2s = Pairs.of(frontal[qi], self.points[ti], self.normals[ti], dtype)
             sample = self.rng.choice(len(self.obs.points), size=min(DEPTH_SAMPLES, len(self.obs.points)), replace=False)
-            qi, ti = nearest_pairs(self.obs.points[sample], self.obs.normals[sample], cKDTree(v[vis]), n[vis],
+            qi, ti = nearest_pairs(self.obs.points[sample], self.obs.normals[sample], quick_tree(v[vis]), n[vis],
                                    stage.max_distance)  # fmt: skip
             self.s2m = Pairs.of(vis[ti], self.points[sample[qi]], self.normals[sample[qi]], dtype)
         else:
@@ -149,7 +149,7 @@ class ViewTerms:
         c = self.obs.contour
         if len(rim) >= 10 and len(c):
             pick = self.rng.choice(len(c), size=min(CONTOUR_SAMPLES, len(c)), replace=False)
-            _, nearest = cKDTree(uv[rim]).query(c[pick], workers=1)
+            _, nearest = quick_tree(uv[rim]).query(c[pick], workers=1)
             ids = rim[nearest]
             # The rim vertices' outward direction in the image: their normals' projection.
             ahead = self.project(torch.as_tensor(v[ids] + 0.01 * n[ids], dtype=dtype)).numpy() - uv[ids]

@@ -25,7 +25,8 @@ what ``goatlab ui live`` plays with no argument, the shipped 2-second walk
 (``sample_data/walk``, looped, the seam re-placed by the tracker), and ``synthetic`` (rendered
 first), each for ``--app-seconds`` at ``--fps`` (30) as a sensor streams them, and prints how many
 frames it fitted (tracked, recovered, cold; the seams' recoveries) and dropped, and its rate beside
-the tracker's alone on the same walk (every frame in turn, nothing else running).
+the tracker's alone on the same walk (every frame in turn, nothing else running). With ``--browser``
+a headless Chromium page watches the app meanwhile (its WebGL drawing in software, on the same cores).
 
 With ``--rig``, a two-camera synthetic walk (``--rig-frames`` captures of one doe walking under a side +
 overhead rig, :func:`goatlab.synth.rig_views.rig_cases`, written as one ``.mkv`` per camera and
@@ -39,11 +40,13 @@ fresh processes).
 Run:
     .venv/bin/python benchmarks/bench_live.py [--walks 4] [--cold-every 10] [--no-app] [--cold-repeats 3]
     .venv/bin/python benchmarks/bench_live.py --rig --rig-only   # the two-camera rows alone
+    .venv/bin/python benchmarks/bench_live.py --walks 0 --pablo-frames 0 --cold-repeats 0 --browser  # the app watched
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import itertools
 import json
@@ -213,9 +216,10 @@ def synthetic_walks(model: GoatModel, count: int, frames: int, seed: int) -> lis
     return walks
 
 
-def live_app(fitter: FrameFitter, label: str, opener, fps: float, seconds: float) -> None:
-    """Play the source ``opener()`` opens through the live app at ``fps`` for ``seconds`` (no
-    browser; looped, as ``goatlab ui live`` plays it) and print what it fitted and dropped."""
+def live_app(fitter: FrameFitter, label: str, opener, fps: float, seconds: float, browser=None) -> None:
+    """Play the source ``opener()`` opens through the live app at ``fps`` for ``seconds`` (looped, as
+    ``goatlab ui live`` plays it; ``browser``: with a page of this headless Chromium watching, its
+    WebGL drawing in software on the same cores) and print what it fitted and dropped."""
     from goatlab.ui.common import start_server
     from goatlab.ui.live import LiveApp
 
@@ -224,9 +228,13 @@ def live_app(fitter: FrameFitter, label: str, opener, fps: float, seconds: float
         port = s.getsockname()[1]
     server = start_server(port=port)
     app = LiveApp(server, opener, fitter, playing=False, sensor_fps=fps)
+    page = None
     try:
         while app.sensor is None:  # a rendered source renders first
             time.sleep(0.05)  # a benchmark polling the app's state, not a test
+        if browser is not None:
+            page, _ = browser.open(server)
+            label += ", a headless Chromium page watching"
         app.set_playing(True)
         t = time.perf_counter()
         first = None  # when the first (cold) fit was shown
@@ -245,8 +253,26 @@ def live_app(fitter: FrameFitter, label: str, opener, fps: float, seconds: float
             print(f"    after the first (cold) fit: {n / (end - first[0]):.1f} fits/s, {100 * tracked / max(n, 1):.0f} % "
                   f"tracked, {dropped} of {n + dropped} frames dropped ({100 * dropped / max(n + dropped, 1):.0f} %)")  # fmt: skip
     finally:
+        if page is not None:
+            page.close()
         app.close()
         server.stop()
+
+
+@contextlib.contextmanager
+def watching(browser: bool):
+    """The tests' headless Chromium driver (``tests/browser.py``) when ``browser``, else None."""
+    if not browser:
+        yield None
+        return
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' driver, not the package's
+    from browser import Browser, chromium_missing
+
+    missing = chromium_missing()
+    if missing is not None:
+        raise SystemExit(f"bench_live.py --browser: no headless browser: {missing}")
+    with Browser(1280, 800) as b:
+        yield b
 
 
 def rig_walk(model: GoatModel, frames: int, folder: Path) -> tuple[list[str], Path, list[Truth]]:
@@ -294,6 +320,8 @@ def main() -> None:
     ap.add_argument("--rig", action="store_true", help="also the two-camera rows (a side + overhead rig's recordings)")
     ap.add_argument("--rig-frames", type=int, default=30, help="captures of the two-camera walk")
     ap.add_argument("--rig-only", action="store_true", help="only the two-camera rows")
+    ap.add_argument("--browser", action="store_true",
+                    help="the live app's rows with a headless Chromium page watching (needs Debian's chromium)")
     args = ap.parse_args()
     torch.set_num_threads(1)  # as the live app: one fit at a time, the other core draws and serves
     print(machine_line())
@@ -324,9 +352,12 @@ def main() -> None:
             walk = [(n.name, n.frame, Truth({k: json.loads((where / n.name / "gt" / "measurements.json").read_text())[k]
                                              for k in MEASUREMENT_KEYS})) for n in source]  # fmt: skip
         report(f"the walk {where}, tracker alone", [run_walk(fitter, walk, 0)])
-        live_app(fitter, f"the walk {where}, looped", lambda: open_source(str(where)), args.fps, args.app_seconds)
-        synthetic = SyntheticWalk(model.data, frames=30, seed=0)
-        live_app(fitter, "synthetic (30 frames, seed 0), looped", lambda: synthetic, args.fps, args.app_seconds)
+        with watching(args.browser) as browser:
+            live_app(fitter, f"the walk {where}, looped", lambda: open_source(str(where)), args.fps, args.app_seconds,
+                     browser)  # fmt: skip
+            synthetic = SyntheticWalk(model.data, frames=30, seed=0)
+            live_app(fitter, "synthetic (30 frames, seed 0), looped", lambda: synthetic, args.fps, args.app_seconds,
+                     browser)  # fmt: skip
     if args.cold_repeats:
         cold_command(FRAME, args.cold_repeats)  # bench_cold.py has its split and the placement's agreement
 

@@ -68,6 +68,7 @@ class LiveScene:
         self.nodes = {n: scene.add_frame(f"/camera/{n}", show_axes=False) for n in ("points", "fit", "measures")}
         self.grid: viser.GridHandle | None = None
         self.measures = MeasureOverlay(scene, "/camera/measures")
+        self._mesh: viser.MeshHandle | None = None  # the fitted goat (moved in place while its faces stay)
 
     def show(self, node: str, visible: bool) -> None:
         self.nodes[node].visible = visible
@@ -144,13 +145,21 @@ class LiveScene:
                 self.app.connect(client)
 
     def show_fit(self, fit: RGBDFit) -> None:
-        """The fitted goat on its floor, coloured by its quality, with its measurements: one message."""
+        """The fitted goat on its floor, coloured by its quality, with its measurements: one message (the
+        goat's and the measures' nodes moved in place, the floor frame sent when it changes)."""
         scene = self.app.server.scene
         with self.app.server.atomic():
             self._place_floor(fit)
-            scene.add_mesh_simple("/camera/fit/mesh", fit.posed_vertices.astype(np.float32), fit.faces,
-                                  color=QUALITY_COLORS[fit.quality["flag"]], opacity=MESH_OPACITY, cast_shadow=False,
-                                  receive_shadow=False)  # fmt: skip
+            vertices, color = fit.posed_vertices.astype(np.float32), QUALITY_COLORS[fit.quality["flag"]]
+            mesh = self._mesh
+            if mesh is not None and mesh.faces.shape == fit.faces.shape and np.array_equal(mesh.faces, fit.faces):
+                # the same mesh moved: its vertices alone go out (a third of the bytes: the faces stay)
+                mesh.vertices = vertices
+                if tuple(mesh.color) != tuple(color):
+                    mesh.color = color
+            else:
+                self._mesh = scene.add_mesh_simple("/camera/fit/mesh", vertices, fit.faces, color=color,
+                                                   opacity=MESH_OPACITY, cast_shadow=False, receive_shadow=False)
             values = fit.measurements.as_dict()
             ground = fit.ground  # labels on the side the camera (a rig's first) sees
             segments = measurement_segments(self.app.fitter.model.data, fit.posed_vertices, ground.normal,
@@ -159,7 +168,8 @@ class LiveScene:
 
     def clear_fit(self) -> None:
         """No goat and no measurements (a frame refused)."""
-        scene = self.app.server.scene
         with self.app.server.atomic():
-            scene.remove_by_name("/camera/fit/mesh")
+            if self._mesh is not None:
+                self._mesh.remove()
+                self._mesh = None
             self.measures.remove()

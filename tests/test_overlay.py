@@ -66,3 +66,26 @@ def test_segments_follow_a_posed_goat_in_a_camera_frame(model_data) -> None:
         foot = in_cam[key].segments[0, 1]
         assert abs(up @ foot + offset) < 1e-9  # on the ground
         assert np.allclose(np.cross(in_cam[key].segments[0, 0] - foot, up), 0.0, atol=1e-9)  # vertical
+
+
+def test_the_live_overlay_moves_its_nodes_in_place(model_data, served) -> None:
+    """A redraw of the measures moves the nodes already drawn (the same handles, new points, new
+    text where the value changed); a measure no longer given, and then every one, is taken away."""
+    from goatlab.ui.overlays import MeasureOverlay
+
+    v = model_data.v_template.astype(float)
+    values = measure_model_mesh(model_data, v).as_dict()
+    overlay = MeasureOverlay(served.server.scene, "/m")
+    overlay.draw(measurement_segments(model_data, v), values)
+    first = dict(overlay.nodes)
+    moved = v + np.array([0.3, 0.0, 0.0])
+    overlay.draw(measurement_segments(model_data, moved), {**values, "body_length": 812.0})
+    assert all(overlay.nodes[k][0] is first[k][0] and overlay.nodes[k][1] is first[k][1] for k in first)
+    lines, label = overlay.nodes["hip_width"]
+    assert np.allclose(lines.points, measurement_segments(model_data, moved)["hip_width"].segments, atol=1e-6)
+    assert overlay.nodes["body_length"][1].text == "BL 81.2 cm"
+    fewer = {k: s for k, s in measurement_segments(model_data, moved).items() if k != "chest_girth"}
+    overlay.draw(fewer, values)
+    assert set(overlay.nodes) == set(fewer)
+    overlay.remove()
+    assert overlay.nodes == {}

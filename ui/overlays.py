@@ -41,11 +41,15 @@ class MeasureOverlay:
     """The measures drawn under one scene node (``/camera/measures``): each as lines in its colour
     with a label ``"BL 78.7 cm"``. A redraw moves the nodes already there instead of adding them
     again: a live view redraws at every fit, and adding the twelve nodes took 4.6 ms where moving
-    them takes 0.3 (a viser server with no browser, this machine)."""
+    them takes 0.3 (a viser server with no browser, this machine).
+
+    Attributes:
+        nodes: each measure drawn, its (lines, label) scene handles.
+    """
 
     def __init__(self, scene: viser.SceneApi, name: str) -> None:
         self.scene, self.name = scene, name
-        self._nodes: dict[str, tuple[viser.LineSegmentsHandle, viser.LabelHandle]] = {}
+        self.nodes: dict[str, tuple[viser.LineSegmentsHandle, viser.LabelHandle]] = {}
 
     def draw(self, segments: Mapping[str, MeasureSegments], values_mm: Mapping[str, float]) -> None:
         """Draw ``segments`` (key -> segments in the parent's frame, metres) labelled with
@@ -53,29 +57,29 @@ class MeasureOverlay:
         for key, seg in segments.items():
             points = seg.segments.astype(np.float32)
             text = f"{SHORT_NAMES[key]} {values_mm[key] / 10:.1f} cm"
-            if key not in self._nodes:
-                self._nodes[key] = (
+            if key not in self.nodes:
+                self.nodes[key] = (
                     self.scene.add_line_segments(f"{self.name}/{key}", points, MEASURE_COLORS[key], thickness=LINE_PX,
                                                  thickness_units="screen"),
                     self.scene.add_label(f"{self.name}/{key}_label", text, position=tuple(seg.label_at),
                                          anchor=_LABEL_ANCHORS[key], font_screen_scale=0.9),
                 )  # fmt: skip
                 continue
-            lines, label = self._nodes[key]
+            lines, label = self.nodes[key]
             lines.points = points
             label.position = tuple(seg.label_at)
             if label.text != text:
                 label.text = text
-        for key in [k for k in self._nodes if k not in segments]:
+        for key in [k for k in self.nodes if k not in segments]:
             self._remove(key)
 
     def remove(self) -> None:
         """Take every measure away."""
-        for key in list(self._nodes):
+        for key in list(self.nodes):
             self._remove(key)
 
     def _remove(self, key: str) -> None:
-        for node in self._nodes.pop(key):
+        for node in self.nodes.pop(key):
             node.remove()
 
 

@@ -130,6 +130,21 @@ def lost(fit: RGBDFit, anchor_mm: float, recovery: bool = False) -> bool:
     return fit.quality["flag"] == "failed" or chamfer > max(DRIFT_FACTOR * anchor_mm, anchor_mm + margin)
 
 
+def keep_shape(
+    last: RGBDFit | FitParams, stages: Sequence[Stage], result: Callable[[Measurements | None], RGBDFit],
+) -> RGBDFit:  # fmt: skip
+    """``result(measurements)``, given the last fit's measurements when no stage frees the shape
+    (betas, scale, detail; the measures are of the rest shape: a pose change leaves them as they
+    were), else None (measure again); with the shape kept the fit keeps the last fit's std too
+    (that shape's uncertainty)."""
+    shape_free = any(name in ("betas", "scale", "detail") for st in stages for name in st.free)
+    if shape_free or not isinstance(last, RGBDFit):
+        return result(None)
+    fit = result(last.measurements)
+    fit.std, fit.shape_cov = dict(last.std), last.shape_cov
+    return fit
+
+
 @dataclasses.dataclass
 class NextFit:
     """A sequence's frame fitted (:meth:`FrameFitter.next_fit`): how it started (``tracked`` from the
@@ -220,11 +235,9 @@ class FrameFitter:
         a live view that dropped frames predicts her farther on); without a time, the step starts one
         interval's move ahead and the window stays round ``last``.
 
-        ``origin``: the fit of the frame the source started from (or started again from at its last
-        seam). At a seam the goat is first tracked from it, in the window round it: a looped source
-        starts again where she was when it started (a recovery, tens of milliseconds where the
-        whole frame's takes a tenth of a second to a few tenths); the whole frame's route when that
-        is lost.
+        ``origin``: the fit of the frame the source started from (or last started again from). A seam
+        is first tracked from it, in the window round it (a looped source starts again where she was:
+        tens of milliseconds, where the whole frame's recovery takes tenths of a second).
 
         Raises:
             GoatlabInputError: the frame refused by :func:`goatlab.fit.observation.observe` (no goat
@@ -249,12 +262,9 @@ class FrameFitter:
             step = self._track_near(frame, origin, origin, anchor_mm, keypoints, None, 1.0, "recovered")
             if step is not None:
                 return step
-        if last is not None:  # a seam, a goat that left the window or that the window lost (she walked
-            # on while a slow fit ran, as live, and the window holds part of her): the goat of the
-            # whole frame, tracked from the last fit moved to where her points are now (a step, and a
-            # second from where it stopped: tens of milliseconds each), re-placed (tenths of a second)
-            # only when that is lost. The window's own observation is not re-placed from: measured on
-            # the live app's 2-second walk, that re-placement (0.4 s) was lost 14 times in 15.
+        if last is not None:  # a seam, or the goat left or was lost in the window: the whole frame's goat
+            # tracked from the last fit (a step, a second from where it stopped), re-placed only when
+            # that is lost (re-placing the window's part of her, 0.4 s, was lost 14 times in 15 live).
             t0 = time.perf_counter()
             obs = observe_frame(frame, keypoints)
             seen = time.perf_counter() - t0
@@ -301,7 +311,7 @@ class FrameFitter:
         terms = FrameTerms(self.track_goat, obs)
         params = warm_start(last, obs, before, lead_frames)
         log = run_frame_stage(self.track_goat, self.track_forward, params, self.track, terms, callback)
-        return self._keep_shape(last, (self.track,), lambda kept: self.result(
+        return keep_shape(last, (self.track,), lambda kept: self.result(
             obs, params, terms, [log], {self.track.name: log.seconds}, True, t0, measurements=kept))  # fmt: skip
 
     def recover(self, obs: AnyObservation, good: RGBDFit, callback: Callback | None = None) -> RGBDFit:
@@ -325,23 +335,8 @@ class FrameFitter:
         terms.s2m = None
         logs = [log, run_frame_stage(self.track_goat, self.track_forward, params, self.track, terms, callback)]
         timings = {RECOVER_STAGE.name: sum(t[0].seconds for t in tries), self.track.name: logs[1].seconds}
-        return self._keep_shape(good, (RECOVER_STAGE, self.track), lambda kept: self.result(
+        return keep_shape(good, (RECOVER_STAGE, self.track), lambda kept: self.result(
             obs, params, terms, logs, timings, True, t0, measurements=kept))  # fmt: skip
-
-    @staticmethod
-    def _keep_shape(
-        last: RGBDFit | FitParams, stages: Sequence[Stage], result: Callable[[Measurements | None], RGBDFit],
-    ) -> RGBDFit:  # fmt: skip
-        """``result(measurements)``, given the last fit's measurements when no stage frees the shape
-        (betas, scale, detail; the measures are of the rest shape: a pose change leaves them as they
-        were), else None (measure again); with the shape kept the fit keeps the last fit's std too
-        (that shape's uncertainty)."""
-        shape_free = any(name in ("betas", "scale", "detail") for st in stages for name in st.free)
-        if shape_free or not isinstance(last, RGBDFit):
-            return result(None)
-        fit = result(last.measurements)
-        fit.std, fit.shape_cov = dict(last.std), last.shape_cov
-        return fit
 
     def place(self, obs: AnyObservation, terms: FrameTerms, callback: Callback | None = None) -> Placed:
         """The first (placing) stage of a cold fit, from one heading or more

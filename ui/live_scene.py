@@ -152,7 +152,7 @@ class LiveScene:
             self._place_floor(fit)
             vertices, color = fit.posed_vertices.astype(np.float32), QUALITY_COLORS[fit.quality["flag"]]
             mesh = self._mesh
-            if mesh is not None and mesh.faces.shape == fit.faces.shape and np.array_equal(mesh.faces, fit.faces):
+            if mesh is not None and np.array_equal(mesh.faces, fit.faces):
                 # the same mesh moved: its vertices alone go out (a third of the bytes: the faces stay)
                 mesh.vertices = vertices
                 if tuple(mesh.color) != tuple(color):

@@ -254,8 +254,8 @@ def gauss_newton_steps(goat: SubsetGoat, params: FitParams, stage: Stage, terms:
     keep = np.flatnonzero(~fixed)
     damping, history, converged, it = DAMPING_START, [], False, 0
     ev = None
+    posed = model.pose(params)
     for it in range(1, stage.max_iters + 1):
-        posed = model.pose(params)
         if (it - 1) % stage.match_every == 0 or terms.s2m is None:
             terms.refresh_at(posed.vertices, posed.normals, stage)
         ev = evaluate(terms, stage, posed, constants, derivatives=True)
@@ -273,7 +273,8 @@ def gauss_newton_steps(goat: SubsetGoat, params: FitParams, stage: Stage, terms:
             turn *= np.minimum(1.0, MAX_TURN_RAD / np.maximum(np.linalg.norm(turn, axis=1), tol.ZERO))[:, None]
             step[:3] *= min(1.0, MAX_MOVE_M / max(float(np.linalg.norm(step[:3])), tol.ZERO))
             trial = apply_step(params, step, posed.transforms, parents)
-            trial_ev = evaluate(terms, stage, model.pose(trial), constants, derivatives=False)
+            trial_posed = model.pose(trial)
+            trial_ev = evaluate(terms, stage, trial_posed, constants, derivatives=False)
             if trial_ev.loss < value:
                 break
             damping *= DAMPING_UP
@@ -282,7 +283,7 @@ def gauss_newton_steps(goat: SubsetGoat, params: FitParams, stage: Stage, terms:
             break
         for name in ("orient", "pose", "transl"):
             getattr(params, name).copy_(getattr(trial, name))
-        ev = trial_ev
+        ev, posed = trial_ev, trial_posed  # the next iteration starts where this one stepped to
         damping = max(damping * DAMPING_DOWN, tol.DEGENERATE)
         if callback is not None:
             callback(stage.name, it, params)

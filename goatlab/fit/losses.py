@@ -32,8 +32,9 @@ def vertex_normals(vertices: Tensor, faces: Tensor) -> Tensor:
     return torch.nn.functional.normalize(n.index_add_(0, faces[:, 2], fn), dim=1)
 
 
-def geman_mcclure(r2: Tensor, sigma: float) -> Tensor:
-    """Robust kernel of squared residuals (metres^2): ~r^2 near 0, saturating at sigma^2 beyond sigma."""
+def geman_mcclure(r2: Tensor | np.ndarray, sigma: float) -> Tensor | np.ndarray:
+    """Robust kernel of squared residuals (metres^2): ~r^2 near 0, saturating at sigma^2 beyond sigma
+    (torch tensors, or numpy arrays for :mod:`goatlab.fit.pose_energy`)."""
     s2 = sigma * sigma
     return s2 * r2 / (r2 + s2)
 

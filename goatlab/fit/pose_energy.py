@@ -30,11 +30,12 @@ from scipy.spatial.transform import Rotation
 
 from goatlab import tolerances as tol
 from goatlab.fit.frame_terms import GROUND_SIGMA, IMAGE_TERMS, SUPPORT_M, FrameTerms, ViewTerms
-from goatlab.fit.losses import TANGENTIAL, Pairs
+from goatlab.fit.losses import TANGENTIAL, Pairs, geman_mcclure
 from goatlab.fit.optimise import UNIT, FitParams
 from goatlab.fit.priors import detail_terms
 from goatlab.fit.stages import Stage
 from goatlab.fit.subset import SubsetGoat
+from goatlab.model import lbs as L
 
 # The terms that do not move with the pose: their values are the stage's constants.
 CONSTANT_TERMS = ("scale_to_one", "shape", "detail_size", "detail_smooth")
@@ -53,17 +54,6 @@ def ancestry(parents: tuple[int, ...]) -> np.ndarray:
     return anc
 
 
-@functools.lru_cache(maxsize=8)
-def tree_levels(parents: tuple[int, ...]) -> list[np.ndarray]:
-    """The non-root joints grouped by depth in the tree, shallowest first (a level's parents are posed
-    before it)."""
-    depth: list[int] = []
-    for p in parents:
-        depth.append(0 if p < 0 else depth[p] + 1)
-    d = np.asarray(depth)
-    return [np.flatnonzero(d == k) for k in range(1, int(d.max()) + 1)]
-
-
 @dataclasses.dataclass(frozen=True)
 class SubsetArrays:
     """A :class:`SubsetGoat`'s skinning arrays in float64 numpy (made once per subset)."""
@@ -71,14 +61,19 @@ class SubsetArrays:
     weights: np.ndarray  # (n, J)
     rest_normals: np.ndarray  # (n, 3) unit, the template's
     parents: tuple[int, ...]
+    parent: np.ndarray  # (J,) each joint's parent, the root its own
+    is_child: np.ndarray  # (J,) bool: not the root
+    levels: list[np.ndarray]  # the non-root joints by depth in the tree, shallowest first
     landmark_faces: np.ndarray  # (L, 3) subset vertex ids
     landmark_bary: np.ndarray  # (L, 3)
 
 
 @functools.lru_cache(maxsize=4)
 def subset_arrays(goat: SubsetGoat) -> SubsetArrays:
-    return SubsetArrays(goat.weights.double().numpy(), goat.rest_normals.double().numpy(),
-                        tuple(int(p) for p in goat.parents), goat.landmark_faces.numpy(),
+    parents = tuple(int(p) for p in goat.parents)
+    return SubsetArrays(goat.weights.double().numpy(), goat.rest_normals.double().numpy(), parents,
+                        np.array([max(p, 0) for p in parents]), np.asarray(parents) >= 0,
+                        [idx.numpy() for _, idx in L._tree_levels(parents)[1:]], goat.landmark_faces.numpy(),
                         goat.landmark_bary.double().numpy())  # fmt: skip
 
 
@@ -126,11 +121,10 @@ class PoseModel:
         local = np.zeros((len(theta), 4, 4))
         local[:, :3, :3] = Rotation.from_rotvec(theta).as_matrix()
         local[:, 3, 3] = 1.0
-        par = np.array([max(p, 0) for p in a.parents])
-        local[:, :3, 3] = self.j_rest - (np.asarray(a.parents) >= 0)[:, None] * self.j_rest[par]
+        local[:, :3, 3] = self.j_rest - a.is_child[:, None] * self.j_rest[a.parent]
         world = local
-        for idx in tree_levels(a.parents):
-            world[idx] = world[par[idx]] @ local[idx]
+        for idx in a.levels:  # as lbs.batch_rigid_transform: a level's parents are posed before it
+            world[idx] = world[a.parent[idx]] @ local[idx]
         rel = world.copy()
         rel[:, :3, 3] -= np.einsum("jab,jb->ja", world[:, :3, :3], self.j_rest)
         blend = (a.weights @ rel[:, :3, :].reshape(len(theta), 12)).reshape(-1, 3, 4)  # (n, 3, 4)
@@ -147,12 +141,6 @@ def robust_weight(r2: np.ndarray, sigma: float) -> np.ndarray:
     """d geman_mcclure(r2, sigma) / d r2: the IRLS weight of squared residuals ``r2``."""
     s2 = sigma * sigma
     return s2 * s2 / (r2 + s2) ** 2
-
-
-def geman_mcclure(r2: np.ndarray, sigma: float) -> np.ndarray:
-    """:func:`goatlab.fit.losses.geman_mcclure` on numpy arrays."""
-    s2 = sigma * sigma
-    return s2 * r2 / (r2 + s2)
 
 
 @dataclasses.dataclass

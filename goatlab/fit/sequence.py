@@ -118,8 +118,9 @@ def fit_frames(
         frames: ``(name, frame)`` pairs, or ``(name, frame, follows)``: ``follows`` False where the
             frame does not follow the one before (a looped source's seam), so the goat is re-placed
             (a recovery, :meth:`goatlab.fit.rgbd.FrameFitter.next_fit`: tracked from the fit of the
-            frame the source started from, then re-placed from the last good fit) instead of tracked; or ``(name, frame, follows, time_s)``: ``time_s`` the frame's capture
-            time (seconds, None: unknown), so that a frame that came after dropped ones is looked for
+            frame the source started from, then re-placed from the last good fit) instead of
+            tracked; or ``(name, frame, follows, time_s)``: ``time_s`` the frame's capture time
+            (seconds, None: unknown), so that a frame that came after dropped ones is looked for
             farther on (:func:`goatlab.fit.start.lead`).
         fitter: the fitter (its model and stages).
         keypoints: optional detector ``frame -> Keypoints2D``.
